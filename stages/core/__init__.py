@@ -1,0 +1,1 @@
+"""Core machinery shared by every stage: artifacts, errors, hashing, seeding, logging."""

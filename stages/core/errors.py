@@ -1,0 +1,84 @@
+"""The ``DexError`` family.
+
+The CLI catches ``DexError`` only, prints its one-line message to stderr and exits with the
+class's ``exit_code``; anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+
+class DexError(Exception):
+    """Base of every error the user can fix. The message says what is wrong and what to do."""
+
+    exit_code = 1
+
+    def __init__(self, message: str) -> None:
+        if not message:
+            raise ValueError("a DexError needs a message")
+        super().__init__(message)
+
+
+class InputNotFoundError(DexError):
+    """An input path does not exist."""
+
+    exit_code = 3
+
+
+class NotAnArtifactError(DexError):
+    """A path exists but is not a Zarr group written by dex."""
+
+    exit_code = 4
+
+
+class SchemaMismatchError(DexError):
+    """An artifact has another schema than the one expected."""
+
+    exit_code = 5
+
+
+class SchemaVersionError(DexError):
+    """An artifact was written with an older or newer schema version."""
+
+    exit_code = 6
+
+
+class CorruptArtifactError(DexError):
+    """An artifact is incomplete or damaged (missing arrays or chunk files)."""
+
+    exit_code = 7
+
+
+class ConfigError(DexError):
+    """An option or config value is invalid."""
+
+    exit_code = 8
+
+
+class UnknownNameError(ConfigError):
+    """A name (task, stage, proposer, profile...) is not one of the known ones."""
+
+    exit_code = 9
+
+
+class PipelineError(DexError):
+    """pipeline.toml cannot be parsed or is inconsistent (syntax, unknown field, cycle)."""
+
+    exit_code = 10
+
+
+class StageFailedError(DexError):
+    """A stage run by ``dex run`` exited non-zero."""
+
+    exit_code = 11
+
+
+class OutputExistsError(DexError):
+    """An output exists and ``--overwrite`` was not given."""
+
+    exit_code = 12
+
+
+class SimulationError(DexError):
+    """The simulation cannot be built or stepped (asset missing, bad URDF)."""
+
+    exit_code = 13
