@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import sys
+import functools
+from collections.abc import Callable
 from types import ModuleType
 from typing import Annotated, Any
 
@@ -12,19 +13,7 @@ from stages import inspect, run
 from stages.core.errors import DexError
 from stages.core.progress import setup_logging
 
-
-class DexApp(typer.Typer):
-    """Typer app that turns a ``DexError`` into one line on stderr and the error's exit code."""
-
-    def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        try:
-            return super().__call__(*args, **kwargs)
-        except DexError as e:
-            typer.echo(f"error: {e}", err=True)
-            sys.exit(e.exit_code)
-
-
-app = DexApp(
+app = typer.Typer(
     name="dex",
     help="Dexterous manipulation from a prior dexterous grasp pose: composable stages over Zarr artifacts.",
     no_args_is_help=True,
@@ -41,9 +30,24 @@ def main(
     setup_logging(verbose)
 
 
+def _one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Turn a ``DexError`` into one line on stderr and the error class's exit code."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except DexError as e:
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(e.exit_code) from None
+
+    return wrapper
+
+
 def _register(name: str, module: ModuleType) -> None:
     doc = (module.__doc__ or "").strip()
-    app.command(name, help=doc, short_help=doc.splitlines()[0] if doc else None)(module.cli)
+    short = doc.splitlines()[0] if doc else None
+    app.command(name, help=doc, short_help=short)(_one_line_errors(module.cli))
 
 
 _register("run", run)

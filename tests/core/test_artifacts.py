@@ -75,7 +75,7 @@ def test_exception_inside_writer_leaves_nothing(tmp_path):
     with pytest.raises(ZeroDivisionError):
         with ArtifactWriter(out, schema="dex.test", stage="t") as w:
             w.array("points", np.zeros((2, 8, 3), np.float32), dims=("sample", "point", "xyz"))
-            1 / 0
+            raise ZeroDivisionError("simulated crash")
     assert list(tmp_path.iterdir()) == []
 
 

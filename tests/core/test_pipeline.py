@@ -1,0 +1,193 @@
+"""pipeline.toml parsing and the `dex run` runner: staleness, lock, fan-out, errors."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from stages.core.errors import InputNotFoundError, PipelineError, StageFailedError, UnknownNameError
+from stages.core.pipeline import load_pipeline, run_pipeline
+
+# A stage tool: concatenates its inputs into its output and logs that it ran.
+STEP = """
+import sys, pathlib
+*ins, out = sys.argv[2:]
+pathlib.Path("ran.log").open("a").write(sys.argv[1] + "\\n")
+if sys.argv[1] == "fail":
+    sys.exit(3)
+pathlib.Path(out).parent.mkdir(parents=True, exist_ok=True)
+pathlib.Path(out).write_text("".join(pathlib.Path(i).read_text() for i in ins) + sys.argv[1])
+"""
+
+PIPE = """
+[pipeline]
+default_profile = "quick"
+
+[params]
+tasks = ["laptop", "faucet", "bucket"]
+suffix = "x"
+
+[profiles.quick]
+tasks = ["laptop", "faucet"]
+
+[stages.a]
+desc = "first"
+foreach = "${params.tasks}"
+cmd = "PY step.py a-${item}-${params.suffix} src.txt out/${item}/a.txt"
+deps = ["src.txt"]
+params = ["suffix"]
+outs = ["out/${item}/a.txt"]
+
+[stages.b]
+foreach = "${params.tasks}"
+cmd = "PY step.py b-${item} out/${item}/a.txt out/${item}/b.txt"
+deps = ["out/${item}/a.txt"]
+outs = ["out/${item}/b.txt"]
+
+[stages.c]
+cmd = "PY step.py c other.txt out/c.txt"
+deps = ["other.txt"]
+outs = ["out/c.txt"]
+"""
+
+
+@pytest.fixture
+def project(tmp_path: Path) -> Path:
+    (tmp_path / "step.py").write_text(STEP)
+    (tmp_path / "src.txt").write_text("src;")
+    (tmp_path / "other.txt").write_text("other;")
+    (tmp_path / "pipeline.toml").write_text(PIPE.replace("PY", sys.executable))
+    return tmp_path
+
+
+def ran(root: Path) -> list[str]:
+    log = root / "ran.log"
+    lines = log.read_text().split() if log.exists() else []
+    log.unlink(missing_ok=True)
+    return lines
+
+
+def go(root: Path, **kw):
+    return run_pipeline(load_pipeline(root / "pipeline.toml", kw.pop("profile", None)), echo=lambda _: None, **kw)
+
+
+def test_expansion_order_and_profile(project):
+    pipe = load_pipeline(project / "pipeline.toml")
+    assert pipe.profile == "quick"
+    assert list(pipe.stages) == ["a@laptop", "a@faucet", "b@laptop", "b@faucet", "c"]
+    assert pipe.stages["b@faucet"].upstream == {"a@faucet"}
+    assert "a-faucet-x" in pipe.stages["a@faucet"].cmd
+    assert pipe.params["tasks"] == ["laptop", "faucet"]
+    assert len(load_pipeline(project / "pipeline.toml", "quick").stages) == 5
+    with pytest.raises(UnknownNameError, match="unknown profile 'big'; expected one of quick"):
+        load_pipeline(project / "pipeline.toml", "big")
+
+
+def test_second_run_executes_nothing_and_change_reruns_downstream_only(project):
+    report = go(project)
+    assert sorted(report.ran) == ["a@faucet", "a@laptop", "b@faucet", "b@laptop", "c"]
+    assert (project / "out/faucet/b.txt").read_text() == "src;a-faucet-xb-faucet"
+    assert sorted(ran(project)) == ["a-faucet-x", "a-laptop-x", "b-faucet", "b-laptop", "c"]
+    lock = json.loads((project / "pipeline.lock").read_text())
+    assert set(lock["stages"]) == {"a@laptop", "a@faucet", "b@laptop", "b@faucet", "c"}
+    assert lock["stages"]["a@laptop"]["params"] == {"suffix": "x"}
+    assert lock["stages"]["a@laptop"]["deps"]["src.txt"].startswith("sha256:")
+
+    report = go(project)
+    assert report.ran == [] and len(report.up_to_date) == 5
+    assert ran(project) == []
+
+    (project / "other.txt").write_text("changed;")
+    assert go(project).ran == ["c"]
+    assert ran(project) == ["c"]
+
+    (project / "src.txt").write_text("src2;")
+    assert sorted(go(project).ran) == ["a@faucet", "a@laptop", "b@faucet", "b@laptop"]
+    ran(project)
+
+    # rewriting an output with the same bytes leaves its consumers up to date
+    (project / "out/laptop/a.txt").write_text((project / "out/laptop/a.txt").read_text())
+    assert go(project).ran == []
+
+
+def test_param_change_and_output_change_rerun(project):
+    go(project)
+    ran(project)
+    text = (project / "pipeline.toml").read_text().replace('suffix = "x"', 'suffix = "y"')
+    (project / "pipeline.toml").write_text(text)
+    report = go(project)
+    assert sorted(report.ran) == ["a@faucet", "a@laptop", "b@faucet", "b@laptop"]
+    ran(project)
+    (project / "out/faucet/b.txt").unlink()
+    assert go(project).ran == ["b@faucet"]
+
+
+def test_only_from_force_dry_run(project):
+    go(project)
+    ran(project)
+    assert sorted(go(project, only="a", force=True).ran) == ["a@faucet", "a@laptop"]
+    assert sorted(ran(project)) == ["a-faucet-x", "a-laptop-x"]
+    assert go(project, from_stage="a@faucet", force=True).ran == ["a@faucet", "b@faucet"]
+    ran(project)
+    (project / "src.txt").write_text("new;")
+    report = go(project, dry_run=True)
+    assert [s for s, _ in report.would_run] == ["a@laptop", "a@faucet", "b@laptop", "b@faucet"]
+    assert dict(report.would_run)["b@laptop"] == "an upstream stage will run"
+    assert ran(project) == []
+    with pytest.raises(UnknownNameError, match="unknown stage 'zz'; expected one of a, b, c"):
+        go(project, only="zz")
+
+
+def test_failing_stage_stops_the_run_and_keeps_old_outputs(project):
+    go(project)
+    ran(project)
+    text = (project / "pipeline.toml").read_text().replace("step.py b-${item}", "step.py fail")
+    (project / "pipeline.toml").write_text(text)
+    before = (project / "out/laptop/b.txt").read_text()
+    with pytest.raises(StageFailedError, match=r"stage b@laptop failed: `.*step.py fail.*` exited with status 3"):
+        go(project)
+    assert ran(project) == ["fail"]  # the run stopped at the first failure
+    assert (project / "out/laptop/b.txt").read_text() == before
+
+
+def test_missing_dependency(project):
+    (project / "other.txt").unlink()
+    with pytest.raises(InputNotFoundError, match="dependency other.txt does not exist"):
+        go(project, only="c")
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("[stages.a\ncmd = 'x'", "TOML syntax error"),
+        ("[stages.a]\ncmd = 'x'\ncmnd = 'y'", "unknown field 'cmnd'; valid fields are cmd, deps"),
+        ("[params]\n[stagez.a]\ncmd = 'x'", "unknown field 'stagez'"),
+        ("[stages.a]\ndeps = []", "missing field 'cmd'"),
+        ("[stages.a]\ncmd = 'x ${params.nope}'", r"unknown variable \$\{params.nope\}"),
+        (
+            "[stages.a]\ncmd='x'\ndeps=['c.txt']\nouts=['a.txt']\n"
+            "[stages.b]\ncmd='x'\ndeps=['a.txt']\nouts=['b.txt']\n"
+            "[stages.c]\ncmd='x'\ndeps=['b.txt']\nouts=['c.txt']\n",
+            "dependency cycle: a -> c -> b -> a",
+        ),
+        ("[stages.a]\ncmd='x'\nouts=['o']\n[stages.b]\ncmd='y'\nouts=['o']", "written by both a and b"),
+    ],
+)
+def test_bad_pipeline_files(tmp_path, text, message):
+    (tmp_path / "pipeline.toml").write_text(text)
+    with pytest.raises(PipelineError, match=message):
+        load_pipeline(tmp_path / "pipeline.toml")
+
+
+def test_matrix_fan_out(tmp_path):
+    (tmp_path / "pipeline.toml").write_text(
+        "[params]\ntasks=['laptop','faucet']\n"
+        "[stages.t]\nmatrix = {task = '${params.tasks}', seed = [0, 1]}\n"
+        "cmd = 'echo ${item.task} ${item.seed}'\nouts = ['o/${item.task}-${item.seed}']\n"
+    )
+    pipe = load_pipeline(tmp_path / "pipeline.toml")
+    assert list(pipe.stages) == ["t@laptop-0", "t@laptop-1", "t@faucet-0", "t@faucet-1"]
+    assert pipe.stages["t@faucet-1"].cmd == "echo faucet 1"
