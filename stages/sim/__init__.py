@@ -1,0 +1,1 @@
+"""The pybullet world: robot, objects, cameras and point clouds."""
