@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from stages import inspect, run
+from stages import inspect, objects, run, show_object, show_scene
 from stages.core.errors import DexError
 from stages.core.progress import setup_logging
 
@@ -52,3 +52,6 @@ def _register(name: str, module: ModuleType) -> None:
 
 _register("run", run)
 _register("inspect", inspect)
+_register("objects", objects)
+_register("show-object", show_object)
+_register("show-scene", show_scene)

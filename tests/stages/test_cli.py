@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from stages.cli import app
 from stages.core import errors
 
-runner = CliRunner()
+runner = CliRunner(env={"COLUMNS": "250"})  # rich wraps long paths at 80
 
 
 def invoke(*args: str):

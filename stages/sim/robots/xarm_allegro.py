@@ -22,10 +22,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-import pybullet
 import pybullet_data
 
 from stages.core.errors import SimulationError
+from stages.sim.bullet import p as pybullet
 from stages.sim.robots.kinematics import (
     ARM_JOINT_NAMES,
     ARM_LINK_NAMES,

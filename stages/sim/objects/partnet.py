@@ -1,0 +1,267 @@
+"""Objects from PartNet-Mobility folders (or any hand-made URDF in that layout).
+
+A folder of objects, one sub-folder each (``docs/objects.md`` has the details)::
+
+    DIR/[train|test/]<object>/mobility.urdf
+    DIR/[train|test/]<object>/semantics.txt   # "link_1 hinge switch" per moving part
+    DIR/[train|test/]<object>/dex.json        # optional overrides, see DEX_JSON_KEYS
+    DIR/dex.json                              # optional defaults for every object
+
+The functional part is the first link whose semantic label matches the task's labels
+(``TASK_LABELS``) and whose joint moves; the goal point defaults to the surface point of that
+link farthest from its hinge axis (a lid's free edge, a bail's apex, a lever's end).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from stages.core.errors import ConfigError, InputNotFoundError
+from stages.sim.layout import PLACEMENT_NOISE
+from stages.sim.objects.base import (
+    FAUCET_TARGET_RAD,
+    JOINT_FRICTION_NM,
+    LAPTOP_START_Q,
+    LID_DONE_Q,
+    TOILET_START_Q,
+    ObjectInstance,
+    Placement,
+    nominal_xyz_robot,
+)
+from stages.sim.objects.builder import SEMANTICS_NAME, URDF_NAME
+from stages.sim.objects.urdf import Joint, UrdfModel, parse_urdf
+
+log = logging.getLogger(__name__)
+
+DEX_JSON = "dex.json"
+
+# Labels PartNet-Mobility (and DexArt's copies of it) give the functional part, best first.
+TASK_LABELS: dict[str, tuple[str, ...]] = {
+    "laptop": ("screen", "shaft", "lid", "display"),
+    "faucet": ("switch", "handle", "lever", "knob"),
+    "bucket": ("handle", "bail"),
+    "toilet": ("lid", "cover", "seat"),
+}
+
+DEX_JSON_KEYS: dict[str, str] = {
+    "functional_link": "link name of the functional part",
+    "goal_point_local": "[x, y, z] in the functional link frame, metres after scaling",
+    "start_q": "joint position at the start of an episode",
+    "done_q": "joint position where progress reaches 1",
+    "progress_kind": '"linear" or "symmetric"',
+    "scale": 'pybullet globalScaling, a number or "auto"',
+    "placement": "{xyz_robot, base_yaw_rad, position_noise_m, yaw_noise_rad}",
+    "joint_friction_nm": "joint friction torque",
+    "fixed_base": "true to fix the base, false for a free body",
+}
+PLACEMENT_KEYS = ("xyz_robot", "base_yaw_rad", "position_noise_m", "yaw_noise_rad")
+
+# Largest extent an object of each task is scaled to by "scale": "auto" (our generated ones).
+TYPICAL_EXTENT_M: dict[str, float] = {"laptop": 0.33, "faucet": 0.25, "bucket": 0.3, "toilet": 0.55}
+CONTINUOUS_RANGE = (-2 * np.pi, 2 * np.pi)
+GOAL_SAMPLES = 4000
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"{path} is not valid JSON: {e}") from e
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path} must hold a JSON object")
+    unknown = sorted(set(data) - set(DEX_JSON_KEYS))
+    if unknown:
+        raise ConfigError(f"{path}: unknown keys {', '.join(unknown)}; expected some of "
+                          f"{', '.join(DEX_JSON_KEYS)}")
+    bad = sorted(set(data.get("placement", {})) - set(PLACEMENT_KEYS))
+    if bad:
+        raise ConfigError(f"{path}: unknown placement keys {', '.join(bad)}; expected some of "
+                          f"{', '.join(PLACEMENT_KEYS)}")
+    return data
+
+
+def read_semantics(path: Path) -> list[tuple[str, str, str]]:
+    """``(link, joint_type, label)`` per line of a PartNet-Mobility ``semantics.txt``."""
+    if not path.is_file():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        parts = line.split()
+        if len(parts) >= 3:
+            rows.append((parts[0], parts[1], "_".join(parts[2:])))
+    return rows
+
+
+def _label_matches(label: str, wanted: str) -> bool:
+    label = label.lower()
+    return label == wanted or wanted in label.replace("-", "_").split("_")
+
+
+def find_functional_link(task: str, model: UrdfModel, semantics: list[tuple[str, str, str]],
+                         folder: Path) -> str:
+    """The first link labelled with one of the task's labels whose joint moves."""
+    for wanted in TASK_LABELS[task]:
+        for link, _, label in semantics:
+            joint = model.joint_of_child(link)
+            if _label_matches(label, wanted) and joint is not None and joint.type != "fixed":
+                return link
+    labels = ", ".join(sorted({f"{link}: {label}" for link, _, label in semantics})) or "none"
+    raise ConfigError(
+        f"{folder}: no moving link labelled {' or '.join(TASK_LABELS[task])} in {SEMANTICS_NAME} "
+        f"(found {labels}); name it in {folder / DEX_JSON} as {{\"functional_link\": \"link_0\"}}"
+    )
+
+
+def default_goal_point(mesh: trimesh.Trimesh, joint: Joint) -> np.ndarray:
+    """Surface point of ``mesh`` (link frame) farthest from the joint's axis, centred along it.
+
+    Surface samples within 97 % of the largest distance from the axis form the far band (a
+    lid's free edge, a bail's apex, a lever's end); the sample nearest the band's mean is the
+    goal. A prismatic part gets the sample nearest its bounding-box centre.
+    """
+    points, _ = trimesh.sample.sample_surface(mesh, GOAL_SAMPLES, seed=0)
+    if joint.type == "prismatic":
+        target = mesh.bounds.mean(axis=0)
+    else:
+        along = points @ joint.axis
+        dist = np.linalg.norm(points - np.outer(along, joint.axis), axis=1)
+        target = points[dist >= 0.97 * dist.max()].mean(axis=0)
+    return points[np.argmin(np.linalg.norm(points - target, axis=1))]
+
+
+def _default_states(task: str, lower: float, upper: float) -> tuple[float, float, str]:
+    """(start_q, done_q, progress_kind) by the task's convention (see base.py)."""
+    if task in ("laptop", "toilet"):
+        start = LAPTOP_START_Q if task == "laptop" else TOILET_START_Q
+        return min(lower + start, upper), min(lower + LID_DONE_Q, upper), "linear"
+    if task == "faucet":
+        start = float(np.clip(0.0, lower, upper))
+        up = start + FAUCET_TARGET_RAD
+        return start, (up if upper - start >= start - lower else start - FAUCET_TARGET_RAD), "linear"
+    # Bucket: the handle starts down on the stop farther from 0 and is done upright at 0.
+    start = lower if abs(lower) > abs(upper) else upper
+    return start, float(np.clip(0.0, lower, upper)), "symmetric"
+
+
+def load_partnet_instance(folder: Path, task: str, split: str = "train", index: int = 0,
+                          defaults: dict[str, Any] | None = None) -> ObjectInstance:
+    """One object folder in PartNet-Mobility's layout as an :class:`ObjectInstance`.
+
+    Args:
+        folder: the object's folder (``mobility.urdf``, ``semantics.txt``, optional ``dex.json``).
+        task: which task's conventions apply.
+        split: recorded on the instance.
+        index: recorded on the instance.
+        defaults: dex.json values that the folder's own dex.json overrides.
+    """
+    model = parse_urdf(folder / URDF_NAME)
+    cfg = {**(defaults or {}), **_read_json(folder / DEX_JSON)}
+    link = cfg.get("functional_link") or find_functional_link(
+        task, model, read_semantics(folder / SEMANTICS_NAME), folder)
+    joint = model.joint_of_child(link)
+    if link not in model.links or joint is None or joint.type == "fixed":
+        raise ConfigError(f"{folder}: functional link {link!r} is not a link on a moving joint; "
+                          f"moving links: {', '.join(j.child for j in model.moving_joints()) or 'none'}")
+    if joint.type == "continuous" or joint.lower is None or joint.upper is None:
+        lower, upper = CONTINUOUS_RANGE
+    else:
+        lower, upper = joint.lower, joint.upper
+    start_q, done_q, kind = _default_states(task, lower, upper)
+    start_q = float(cfg.get("start_q", start_q))
+    done_q = float(cfg.get("done_q", done_q))
+    kind = cfg.get("progress_kind", kind)
+    if done_q == start_q or kind not in ("linear", "symmetric"):
+        raise ConfigError(f"{folder}: progress needs start_q != done_q and progress_kind linear or "
+                          f"symmetric (got {start_q}, {done_q}, {kind!r}); fix {DEX_JSON}")
+
+    poses = model.link_poses({joint.name: start_q})
+    meshes = {name: model.link_mesh(name) or model.link_mesh(name, collision=True) for name in model.links}
+    placed = [m.copy().apply_transform(poses[name]) for name, m in meshes.items() if m is not None]
+    if meshes[link] is None or not placed:
+        raise ConfigError(f"{folder}: link {link!r} has no geometry to find a goal point on")
+    bounds = trimesh.util.concatenate(placed).bounds
+    scale = cfg.get("scale", 1.0)
+    extent = float((bounds[1] - bounds[0]).max())
+    if scale == "auto":
+        scale = TYPICAL_EXTENT_M[task] / extent
+    scale = float(scale)
+    if not 0.5 < extent * scale / TYPICAL_EXTENT_M[task] < 2.0:
+        log.warning("%s is %.2f m across at scale %.3g, a %s is about %.2f m; set \"scale\" in %s",
+                    folder, extent * scale, scale, task, TYPICAL_EXTENT_M[task], DEX_JSON)
+
+    goal = np.asarray(cfg["goal_point_local"], float) if "goal_point_local" in cfg else \
+        default_goal_point(meshes[link], joint) * scale
+
+    def goal_in_object(q: float) -> np.ndarray:
+        pose = model.link_poses({joint.name: q})[link]
+        return (pose @ np.array([*(goal / scale), 1.0]))[:3] * scale
+
+    rest_z = float(bounds[0][2]) * scale
+    placement = Placement.for_task(task, nominal_xyz_robot(task, goal_in_object(start_q),
+                                                           goal_in_object(done_q), rest_z))
+    over = cfg.get("placement", {})
+    noise = PLACEMENT_NOISE[task]
+    placement = Placement(
+        nominal_xyz_robot=tuple(float(v) for v in over.get("xyz_robot", placement.nominal_xyz_robot)),
+        base_yaw_rad=float(over.get("base_yaw_rad", noise.base_yaw_rad)),
+        position_noise_m=float(over.get("position_noise_m", noise.position_m)),
+        yaw_noise_rad=float(over.get("yaw_noise_rad", noise.yaw_rad)),
+    )
+    return ObjectInstance(
+        task=task,
+        split=split,
+        index=index,
+        name=folder.name,
+        params={"folder": folder.name, "scale": round(scale, 6), "extent_m": round(extent * scale, 4),
+                "links": len(model.links), "moving_joints": len(model.moving_joints())},
+        urdf_path=folder / URDF_NAME,
+        fixed_base=bool(cfg.get("fixed_base", task != "bucket")),
+        functional_link=link,
+        functional_joint=joint.name,
+        joint_range=(float(lower), float(upper)),
+        start_q=start_q,
+        done_q=done_q,
+        progress_kind=kind,
+        goal_point_local=tuple(round(float(v), 6) for v in goal),
+        joint_friction_nm=float(cfg.get("joint_friction_nm", 0.0 if task == "bucket" else JOINT_FRICTION_NM)),
+        placement=placement,
+        rest_z=rest_z,
+        scale=scale,
+        source="partnet",
+    )
+
+
+def _sort_key(path: Path) -> tuple[int, int, str]:
+    return (0, int(path.name), "") if path.name.isdigit() else (1, 0, path.name)
+
+
+def object_folders(root: Path, split: str) -> tuple[Path, list[Path]]:
+    """The folder that holds the objects (``root/split`` if it exists, else ``root``) and them."""
+    if not root.is_dir():
+        raise InputNotFoundError(f"{root} does not exist; pass a folder of PartNet-Mobility objects")
+    base = root / split if (root / split).is_dir() else root
+    if (base / URDF_NAME).is_file():
+        return base, [base]
+    folders = sorted((p for p in base.iterdir() if (p / URDF_NAME).is_file()), key=_sort_key)
+    if not folders:
+        raise InputNotFoundError(f"no object folders with a {URDF_NAME} in {base}; expected "
+                                 f"{base}/<object>/{URDF_NAME} (PartNet-Mobility layout)")
+    return base, folders
+
+
+def list_partnet_instances(root: Path, task: str, split: str) -> list[ObjectInstance]:
+    """Every object under ``root`` (``root/split`` when it exists), in folder-name order."""
+    root = Path(root)
+    base, folders = object_folders(root, split)
+    defaults = _read_json(root / DEX_JSON)
+    if base != root:
+        defaults |= _read_json(base / DEX_JSON)
+    return [load_partnet_instance(f, task, split, i, defaults) for i, f in enumerate(folders)]
