@@ -1,13 +1,14 @@
 """pybullet, imported once without the build-time banner it prints on import.
 
-The banner goes straight to the C-level stdout, where it would corrupt the output of a stage
-that prints a table or JSON; every dex module imports pybullet through here::
+The banner goes straight to the C-level stderr, where it would sit in front of a stage's
+one-line error or mix with its progress; every dex module imports pybullet through here::
 
     from stages.sim.bullet import p
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import sys
 
@@ -15,18 +16,23 @@ import sys
 def _import_quietly():
     try:
         sys.stdout.flush()
-        saved = os.dup(1)
-    except (OSError, ValueError):  # no real stdout (some embedded runners): import as is
+        sys.stderr.flush()
+        saved = {fd: os.dup(fd) for fd in (1, 2)}
+    except (OSError, ValueError):  # no real stdio (some embedded runners): import as is
         import pybullet
 
         return pybullet
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
-        os.dup2(devnull, 1)
+        for fd in saved:
+            os.dup2(devnull, fd)
         import pybullet
+
+        ctypes.CDLL(None).fflush(None)  # anything still in C's stdio buffers goes to /dev/null
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+        for fd, copy in saved.items():
+            os.dup2(copy, fd)
+            os.close(copy)
         os.close(devnull)
     return pybullet
 

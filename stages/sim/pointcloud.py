@@ -200,7 +200,7 @@ def _shape_mesh(
         return trimesh.creation.icosphere(subdivisions=3, radius=dims[0])
     # pybullet reports cylinders and capsules as (length, radius), along z.
     if geometry == p.GEOM_CYLINDER:
-        return trimesh.creation.cylinder(radius=dims[0], height=dims[1], sections=48)
+        return trimesh.creation.cylinder(radius=dims[1], height=dims[0], sections=48)
     if geometry == p.GEOM_CAPSULE:
         return trimesh.creation.capsule(height=dims[0], radius=dims[1])
     if geometry == p.GEOM_MESH:
@@ -445,8 +445,7 @@ class CloudSensor:
                     body, physicsClientId=c
                 )
             if links:
-                # Forward kinematics makes poses right after resetJointState, before any step.
-                states = p.getLinkStates(body, links, computeForwardKinematics=1, physicsClientId=c)
+                states = p.getLinkStates(body, links, physicsClientId=c)
                 pos[link_rows] = [s[0] for s in states]
                 quat[link_rows] = [s[1] for s in states]
         return pos, _quat_matrices(quat)

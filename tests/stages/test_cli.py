@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import zarr
 from typer.testing import CliRunner
 
 from stages.cli import app
@@ -113,4 +112,10 @@ def test_run_twice_in_a_row_via_cli(tmp_path):
     assert first.exit_code == 0 and "ran 1 stage(s)" in first.output
     second = invoke("run", tmp_path / "pipeline.toml")
     assert second.exit_code == 0 and "nothing to run: all 1 selected stage(s) up to date" in second.output
-    assert zarr is not None
+
+
+def test_unknown_task_lists_valid_ones():
+    one_line_error(invoke("objects", "--task", "fuacet"), errors.UnknownNameError,
+                   "unknown task 'fuacet'; expected one of laptop, faucet, bucket, toilet")
+    one_line_error(invoke("show-scene", "--task", "fuacet", "--out", "x.png"), errors.UnknownNameError,
+                   "expected one of laptop, faucet, bucket, toilet")
