@@ -22,7 +22,7 @@ from stages.sim.layout import TASKS
 from stages.sim.objects import get_instance
 from stages.sim.pointcloud import sample_cloud
 from stages.sim.robots.kinematics import PALM_CENTER_LINK, HandArmKinematics
-from stages.sim.world import World
+from stages.sim.world import HOME_QPOS, World
 
 
 def _press_hand_on_object(world: World) -> int:
@@ -31,6 +31,7 @@ def _press_hand_on_object(world: World) -> int:
     from scipy.optimize import least_squares
 
     robot = world.robot
+    robot.reset_joints(HOME_QPOS)
     kin = HandArmKinematics()
     goal = world.goal_point()
     q0 = robot.joint_positions()
