@@ -37,33 +37,41 @@ INITIAL_CAMERA_SIZE = (320, 240)
 # About a RealSense D435's depth field of view (58 deg vertical).
 INITIAL_CAMERA_FOVY_DEG = 58.0
 
-# Where each task's object stands by default, in the robot base frame: 0.5 m in front of the
-# robot on the table, a little above the table top (the table top is at z = -base height), at
-# the height of the object's middle. The object engineers' nominal placements are within a few
-# centimetres of these; pass the real placement to `initial_camera` when it is far off.
+# What each task's cameras look at, in the robot base frame: the middle of the object at its
+# nominal placement (about 0.5 m in front of the robot, on the table, whose top is at z = -base
+# height), raised towards where the functional part goes (an opened lid, a lifted bucket). Taken
+# from the objects' bounding boxes; pass the real placement to `initial_camera` when it is far
+# off (the "big" workspace).
 LOOK_AT_TARGET: dict[str, tuple[float, float, float]] = {
-    "laptop": (0.5, 0.0, 0.10),
-    "faucet": (0.5, 0.0, 0.15),
-    "bucket": (0.5, 0.0, -0.10),
-    "toilet": (0.55, 0.0, 0.05),
+    "laptop": (0.47, 0.0, 0.08),
+    "faucet": (0.45, 0.0, 0.12),
+    "bucket": (0.52, 0.0, -0.15),
+    "toilet": (0.55, -0.1, -0.05),
 }
 
 # Eye minus target. The RL camera looks from the robot's left (+y), slightly in front and above,
-# like DexArt's side camera, so the object, the hand and part of the arm are in view; the toilet
-# is taller, so its camera stands farther back. The initial camera looks from in front of the
-# object (away from the robot) and above, at 45 deg, onto the parts a grasp would touch.
+# like DexArt's side camera about 1 m away, so the object, the hand and part of the arm are in
+# view; the toilet is larger, so its camera stands farther back. The initial camera looks from in
+# front of the object (away from the robot) and above, at 45 deg, onto the parts a grasp would
+# touch, close enough that the object fills much of the image.
 RL_EYE_OFFSET: dict[str, tuple[float, float, float]] = {
     "laptop": (0.10, 0.90, 0.35),
     "faucet": (0.10, 0.90, 0.35),
     "bucket": (0.10, 0.90, 0.40),
     "toilet": (0.10, 1.10, 0.45),
 }
-INITIAL_EYE_OFFSET = (0.45, 0.0, 0.45)
+INITIAL_EYE_OFFSET: dict[str, tuple[float, float, float]] = {
+    "laptop": (0.45, 0.0, 0.45),
+    "faucet": (0.45, 0.0, 0.45),
+    "bucket": (0.45, 0.0, 0.45),
+    "toilet": (0.65, 0.0, 0.65),
+}
 
-# Crop boxes: x from 0.1 m (drops the robot base, as DexArt) to past the table's far edge, y over
-# the whole table so the 16x "big" placement area still fits, z from 1 cm above the table top
-# (drops the table and the floor below it) to above the highest the hand goes in the task.
-CROP_X_M = (0.1, 1.2)
+# Crop boxes: x from 0.15 m (drops the robot base and the pedestal that raises it for bucket and
+# toilet; DexArt uses 0.1 m) to past the table's far edge, y over the whole table so the 16x "big"
+# placement area still fits, z from 1 cm above the table top (drops the table and the floor
+# below it) to above the highest the hand goes in the task.
+CROP_X_M = (0.15, 1.2)
 CROP_Y_M = (-(TABLE_HALF_SIZE_M[1] + 0.05), TABLE_HALF_SIZE_M[1] + 0.05)
 CROP_ABOVE_TABLE_M: dict[str, tuple[float, float]] = {
     "laptop": (0.01, 0.6),
@@ -252,7 +260,7 @@ def initial_camera(task: str, target: ArrayLike | None = None) -> Camera:
     """
     aim = np.asarray(LOOK_AT_TARGET[check_task(task)] if target is None else target, dtype=float)
     return Camera.look_at(
-        aim + np.asarray(INITIAL_EYE_OFFSET),
+        aim + np.asarray(INITIAL_EYE_OFFSET[task]),
         aim,
         width=INITIAL_CAMERA_SIZE[0],
         height=INITIAL_CAMERA_SIZE[1],

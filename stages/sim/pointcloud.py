@@ -4,11 +4,14 @@ Two renderers give the same cloud, one point per occupied pixel, in the robot ba
 
 - `render_cloud`, the reference: pybullet's TinyRenderer depth buffer and segmentation mask,
   back-projected. About 10 ms for a 64x64 frame, whatever is in view.
-- `CloudSensor.render`, the fast path: every link's visual (or collision) surface is sampled
-  once at construction; a frame fetches the link poses, moves the samples into the camera,
-  projects them and keeps the nearest per pixel with a numpy z-buffer. The kept sample is then
-  moved along its tangent plane onto the pixel's centre ray, where the renderer would have hit
-  the surface, so both paths agree to well under a millimetre inside surfaces.
+- `CloudSensor.render`, the fast path (about 1 ms for a 64x64 frame of the robot and an
+  object): every link's visual (or collision) surface is sampled once (more samples are added
+  only when a closer or finer camera needs them); a frame fetches the link poses, moves the
+  samples that face the camera into its frame, projects them and keeps the nearest per pixel
+  with a numpy z-buffer, correcting silhouettes to the renderer's pixel-centre rule. The kept
+  sample is then moved along its tangent plane onto the pixel's centre ray, where the renderer
+  would have hit the surface, so both paths agree to well under a millimetre inside surfaces.
+  It is built for small images: at 320x240 it is only about as fast as TinyRenderer.
 
 `sample_cloud` crops, downsamples to a fixed size and adds DexArt's multiplicative noise.
 
@@ -50,10 +53,10 @@ LinkLabels: TypeAlias = int | Mapping[int, int]
 # a pixel stays empty with probability exp(-4), about 2 %.
 SAMPLES_PER_PIXEL = 4.0
 # Enough for the 64x64 RL camera down to 0.4 m from a surface (see `required_points_per_m2`);
-# a sensor grows a link's samples on demand up to the maximum, enough for a 320x240 camera with
-# a 58 deg field of view at 0.5 m.
+# a sensor grows a link's samples on demand up to the maximum, enough for the 320x240 initial
+# camera (58 deg field of view) down to 0.43 m.
 DEFAULT_POINTS_PER_M2 = 55_000.0
-MAX_POINTS_PER_M2 = 500_000.0
+MAX_POINTS_PER_M2 = 1_000_000.0
 # DexArt: each cloud point is scaled by 1 + N(0, 1) * 0.005 in the robot base frame.
 CLOUD_NOISE_STD = 0.005
 CLOUD_POINTS = 512
@@ -246,9 +249,9 @@ def _sample_triangles(
     return points, normals
 
 
-@dataclass
+@dataclass(frozen=True)
 class _LinkSurface:
-    """One link's surface triangles and samples, in the link's inertial (centre of mass) frame."""
+    """One link's surface triangles, in the link's inertial (centre of mass) frame."""
 
     body: int
     link: int
@@ -256,14 +259,6 @@ class _LinkSurface:
     triangles: NDArray[np.float64]  # (F, 3, 3)
     area_m2: float
     rng: np.random.Generator  # continues the link's sample sequence when it grows
-    points: NDArray[np.float64]  # (N, 3)
-    normals: NDArray[np.float64]  # (N, 3)
-
-    def grow(self, count: int) -> None:
-        """Append independent samples up to ``count``, keeping the existing ones first."""
-        points, normals = _sample_triangles(self.triangles, count - len(self.points), self.rng)
-        self.points = np.concatenate([self.points, points])
-        self.normals = np.concatenate([self.normals, normals])
 
 
 class CloudSensor:
@@ -289,7 +284,7 @@ class CloudSensor:
         client: pybullet physics client id.
         robot_base_pos: World position of the robot base frame (``layout.ROBOT_BASE_POS``).
         points_per_m2: Initial surface sample density.
-        max_points_per_m2: Density a link may grow to; bounds memory (28 bytes per sample).
+        max_points_per_m2: Density a link may grow to; bounds memory (28 bytes a sample).
         geometry: Sample the shapes TinyRenderer draws ("visual") or the physics ones ("collision").
         seed: Seed of the surface sampling.
 
@@ -333,15 +328,21 @@ class CloudSensor:
                 )
                 area = 0.5 * float(np.linalg.norm(cross, axis=1).sum())
                 rng = np.random.default_rng([seed, order, link + 1])
-                count = max(1, int(np.ceil(area * points_per_m2)))
-                points, normals = _sample_triangles(triangles, count, rng)
-                self._surfaces.append(
-                    _LinkSurface(body, link, label, triangles, area, rng, points, normals)
-                )
+                self._surfaces.append(_LinkSurface(body, link, label, triangles, area, rng))
         if not self._surfaces:
             raise ConfigError("CloudSensor got no body with a shape to sample; pass body ids")
         self._queries = self._pose_queries()
-        self._stack()
+        self._link_labels = np.array([s.label for s in self._surfaces], dtype=np.int8)
+        self._area = np.array([s.area_m2 for s in self._surfaces])
+        # Bounding boxes in the links' inertial frames.
+        lo = np.array([s.triangles.min(axis=(0, 1)) for s in self._surfaces])
+        hi = np.array([s.triangles.max(axis=(0, 1)) for s in self._surfaces])
+        self._centre = 0.5 * (lo + hi)
+        self._half = 0.5 * (hi - lo)
+        self._count = np.zeros(len(self._surfaces), dtype=np.intp)
+        self._points = np.empty((0, 3), np.float32)
+        self._normals = np.empty((0, 3), np.float32)
+        self._grow(np.maximum(1, np.ceil(self._area * points_per_m2).astype(np.intp)))
 
     @property
     def labeler(self) -> dict[tuple[int, int], int]:
@@ -415,23 +416,30 @@ class CloudSensor:
             queries.append((body, base_row, np.array(link_rows, dtype=np.intp), links))
         return queries
 
-    def _stack(self) -> None:
-        """Stack every link's samples so a frame touches a few contiguous arrays."""
-        surfaces = self._surfaces
-        self._count = np.array([len(s.points) for s in surfaces])
+    def _grow(self, counts: NDArray[np.intp]) -> None:
+        """Give each link ``counts`` samples (at least as many as now), new ones appended.
+
+        All links' samples are stacked in link order, so a frame touches a few contiguous
+        arrays; growing restacks them.
+        """
+        start = np.concatenate([[0], np.cumsum(self._count)[:-1]])
+        points, normals = [], []
+        for row, surface in enumerate(self._surfaces):
+            old = slice(start[row], start[row] + self._count[row])
+            points.append(self._points[old])
+            normals.append(self._normals[old])
+            if counts[row] > self._count[row]:
+                new = _sample_triangles(
+                    surface.triangles, int(counts[row] - self._count[row]), surface.rng
+                )
+                points.append(new[0].astype(np.float32))
+                normals.append(new[1].astype(np.float32))
+        self._count = np.maximum(counts, self._count)
         self._start = np.concatenate([[0], np.cumsum(self._count)[:-1]])
-        self._area = np.array([s.area_m2 for s in surfaces])
-        self._points = np.concatenate([s.points for s in surfaces]).astype(np.float32)
-        self._normals = np.concatenate([s.normals for s in surfaces]).astype(np.float32)
+        self._points = np.concatenate(points)
+        self._normals = np.concatenate(normals)
         self._normal_dot_point = np.einsum("ij,ij->i", self._normals, self._points)
-        self._link_labels = np.array([s.label for s in surfaces], dtype=np.int8)
-        # Bounding boxes in the links' inertial frames.
-        lo = np.array([s.triangles.min(axis=(0, 1)) for s in surfaces])
-        hi = np.array([s.triangles.max(axis=(0, 1)) for s in surfaces])
-        self._centre = 0.5 * (lo + hi)
-        self._half = 0.5 * (hi - lo)
-        self._buffer = np.empty_like(self._points)
-        logger.debug("CloudSensor: %d links, %d samples", len(surfaces), len(self._points))
+        logger.debug("CloudSensor: %d links, %d samples", len(self._count), len(self._points))
 
     def _inertial_poses(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """World positions (L, 3) and rotations (L, 3, 3) of every sampled link's inertial frame."""
@@ -473,24 +481,27 @@ class CloudSensor:
         if len(rows) == 0:
             return np.empty((0, 3), np.float32), np.empty(0, np.int8)
 
-        # Keep the samples whose surface faces the camera (TinyRenderer culls back faces too):
-        # n . (camera - p) > 0 in the link's frame, with n . p precomputed.
+        # Keep the samples whose surface faces the camera (TinyRenderer culls back faces too),
+        # n . (camera - p) > 0 in the link's frame with n . p precomputed, and move them into
+        # the camera frame, link by link, into one buffer.
         eye = camera_in_link.astype(np.float32)
-        kept = []
-        for row in rows:
-            first = slice(self._start[row], self._start[row] + counts[row])
-            facing = self._normals[first] @ eye[row] > self._normal_dot_point[first]
-            kept.append(self._start[row] + np.flatnonzero(facing))
-        sizes = np.array([len(k) for k in kept])
-        sample = np.concatenate(kept)
-        point_row = np.repeat(rows, sizes)
-        # Move them into the camera frame, link by link, into one buffer.
-        bounds = np.concatenate([[0], np.cumsum(sizes)])
         R32, t32 = R.astype(np.float32), t.astype(np.float32)
-        pts = self._buffer[: bounds[-1]]
-        for row, a, b in zip(rows, bounds[:-1], bounds[1:], strict=True):
-            np.matmul(self._points[sample[a:b]], R32[row].T, out=pts[a:b])
-            pts[a:b] += t32[row]
+        total = int(counts.sum())
+        pts = np.empty((total, 3), np.float32)
+        sample = np.empty(total, np.intp)
+        sizes = np.empty(len(rows), np.intp)
+        end = 0
+        for i, row in enumerate(rows):
+            first = slice(self._start[row], self._start[row] + counts[row])
+            facing = np.flatnonzero(self._normals[first] @ eye[row] > self._normal_dot_point[first])
+            facing += self._start[row]
+            begin, end = end, end + len(facing)
+            sample[begin:end] = facing
+            np.matmul(self._points[facing], R32[row].T, out=pts[begin:end])
+            pts[begin:end] += t32[row]
+            sizes[i] = len(facing)
+        pts, sample = pts[:end], sample[:end]
+        point_row = np.repeat(rows, sizes)
 
         owner, pixel = self._visible(camera, pts, point_row)
         link_row = point_row[owner]
@@ -513,7 +524,7 @@ class CloudSensor:
             centre: (L, 3) centres of the links' bounding boxes in the camera frame.
             camera_in_link: (L, 3) the camera's position in each link's inertial frame.
 
-        Links short of samples grow first (then the sample arrays are restacked).
+        Links short of samples grow first.
         """
         K = camera.K
         f = K[0, 0]
@@ -533,13 +544,10 @@ class CloudSensor:
         distance = np.maximum(np.linalg.norm(gap, axis=1), camera.near)
         need = np.ceil(self._area * SAMPLES_PER_PIXEL * (f / distance) ** 2).astype(np.intp)
         cap = np.ceil(self._area * self.max_points_per_m2).astype(np.intp)
-        short = np.flatnonzero(inside & (need > self._count) & (self._count < cap))
-        if len(short):
-            for row in short:
-                # Some headroom, so that a jittered or moving camera does not grow it again.
-                self._surfaces[row].grow(min(int(1.5 * need[row]), cap[row]))
-            self._stack()
-            logger.debug("CloudSensor: grew %d links to %d samples", len(short), self.num_samples)
+        short = inside & (need > self._count) & (self._count < cap)
+        if np.any(short):
+            # Some headroom, so that a jittered or moving camera does not grow them again.
+            self._grow(np.where(short, np.minimum(need + need // 2, cap), self._count))
         # Warn only where even the link's middle is too close for the cap.
         middle = np.linalg.norm(camera_in_link - self._centre, axis=1)
         starved = inside & (self._area * required_points_per_m2(camera, middle) > cap)

@@ -58,7 +58,9 @@ def capture_demo_scene(task: str, split: str, instance: int, seed: int, *, big: 
         assert world.robot is not None
         world.robot.reset_joints(RETRACTED_QPOS)
         init_cam = initial_camera(task, target=xyz + np.array([0.0, 0.0, 0.1])).jittered(rng)
-        init_pts, init_lab = world.cloud(init_cam)
+        # TinyRenderer for the 320x240 view: as fast as the sampled path there, and it sees the table
+        # too, which grasp collision checks need.
+        init_pts, init_lab = world.cloud(init_cam, fast=False)
         world.robot.reset_joints(qpos)
         rl_cam = rl_camera(task).jittered(rng)
         pts, lab = world.cloud(rl_cam)
