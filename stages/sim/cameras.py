@@ -237,6 +237,20 @@ def crop_box(task: str) -> CropBox:
     return CropBox((CROP_X_M[0], CROP_Y_M[0], z0 + below), (CROP_X_M[1], CROP_Y_M[1], z0 + above))
 
 
+# The initial camera's cloud is cut to this far around the object in x and y, keeping a rim of
+# table (grasp collision checks need it) but not the whole table, which is most of the view.
+OBJECT_CROP_HALF_XY_M = 0.3
+OBJECT_CROP_ABOVE_TABLE_M = 0.9
+
+
+def object_crop_box(task: str, object_xyz: ArrayLike) -> CropBox:
+    """Robot-frame box around a placed object, from just below the table top to well above it."""
+    c = np.asarray(object_xyz, dtype=float)
+    z0 = table_top_z(task)
+    h = OBJECT_CROP_HALF_XY_M
+    return CropBox((c[0] - h, c[1] - h, z0 - 0.01), (c[0] + h, c[1] + h, z0 + OBJECT_CROP_ABOVE_TABLE_M))
+
+
 def rl_camera(task: str) -> Camera:
     """The fixed DexArt-like RL observation camera of ``task`` (64x64, fovy 69.4 deg), unjittered."""
     target = np.asarray(LOOK_AT_TARGET[check_task(task)])

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stages.core.seeding import rng_for
-from stages.sim.cameras import Camera, crop_box, initial_camera, rl_camera
+from stages.sim.cameras import Camera, crop_box, initial_camera, object_crop_box, rl_camera
 from stages.sim.objects import get_instance
 from stages.sim.pointcloud import sample_cloud
 from stages.sim.world import HOME_QPOS, RETRACTED_QPOS, World
@@ -37,7 +37,7 @@ class SceneSnapshot:
     robot_qpos: NDArray[np.float64]  # (22,) while the RL camera looks (the initial camera sees
     # the robot retracted, RETRACTED_QPOS)
     initial_camera: Camera
-    initial_points: NDArray[np.float32]  # (M, 3) every visible point of the initial camera
+    initial_points: NDArray[np.float32]  # (M, 3) the initial camera's points near the object
     initial_labels: NDArray[np.int8]
     rl_camera: Camera
     rl_points: NDArray[np.float32]  # (512, 3) cropped, resampled, noisy observation
@@ -61,6 +61,8 @@ def capture_demo_scene(task: str, split: str, instance: int, seed: int, *, big: 
         # TinyRenderer for the 320x240 view: as fast as the sampled path there, and it sees the table
         # too, which grasp collision checks need.
         init_pts, init_lab = world.cloud(init_cam, fast=False)
+        near = object_crop_box(task, xyz).contains(init_pts)
+        init_pts, init_lab = init_pts[near], init_lab[near]
         world.robot.reset_joints(qpos)
         rl_cam = rl_camera(task).jittered(rng)
         pts, lab = world.cloud(rl_cam)
