@@ -63,3 +63,70 @@ INITS = register_schema(
         "states of the grasp-based init modes of the task environments",
     )
 )
+
+GRASPS = register_schema(
+    Schema(
+        name="dex.grasps",
+        version=1,
+        producer="dex propose-grasps SCENE.zarr --out OUT.zarr",
+        arrays={
+            # graspnetAPI's 17 floats: score, width, height, depth, R (3x3 row-major), t, object_id;
+            # gripper frame x = approach, y = closing axis; R, t in the robot base frame.
+            "grasps": ArraySpec(("scene", "grasp", "field"), "float32"),
+            "count": ArraySpec(("scene",), "int32"),  # rows of `grasps` that are real, per scene
+        },
+        description="two-finger grasp proposals [R, t, w, score] on each scene's functional part",
+    )
+)
+
+HAND_TABLE = register_schema(
+    Schema(
+        name="dex.hand_table",
+        version=1,
+        producer="dex build-hand-table --out data/hand_table.zarr",
+        arrays={
+            "width_m": ArraySpec(("bin",), "float32"),  # bin centres of the two-finger width
+            "hand_qpos": ArraySpec(("bin", "hand_type", "joint"), "float32"),  # B: 16 hand joints
+            # palm frame in the two-finger gripper frame, per bin and hand type
+            "palm_in_gripper": ArraySpec(("bin", "hand_type", "row", "col"), "float64"),
+        },
+        description="the mapping f(w) -> {B_i1..B_i4}: four Allegro hand types per width bin",
+    )
+)
+
+DEXGRASPS = register_schema(
+    Schema(
+        name="dex.dexgrasps",
+        version=1,
+        producer="dex map-grasps GRASPS.zarr --scene SCENE.zarr --out OUT.zarr",
+        arrays={
+            "palm_pose": ArraySpec(("scene", "candidate", "row", "col"), "float64"),  # robot base frame
+            "hand_qpos": ArraySpec(("scene", "candidate", "joint"), "float32"),  # B
+            "hand_type": ArraySpec(("scene", "candidate"), "int8"),
+            "source_grasp": ArraySpec(("scene", "candidate"), "int32"),  # row in dex.grasps
+            "reject_reason": ArraySpec(("scene", "candidate"), "int8"),  # 0 = collision-free
+            "camera_distance_m": ArraySpec(("scene", "candidate"), "float32"),
+            "count": ArraySpec(("scene",), "int32"),
+            "chosen": ArraySpec(("scene",), "int32"),  # winning candidate, -1 if none survived
+        },
+        description="dexterous grasps G = [R, t, B] mapped from two-finger grasps, with the "
+        "collision check's verdict and the one closest to the camera chosen",
+    )
+)
+
+IK = register_schema(
+    Schema(
+        name="dex.ik",
+        version=1,
+        producer="dex solve-ik DEXGRASPS.zarr --out OUT.zarr",
+        arrays={
+            "grasp_qpos": ArraySpec(("scene", "joint"), "float64"),  # 22: arm + hand B
+            "pregrasp_qpos": ArraySpec(("scene", "joint"), "float64"),  # collision-free approach
+            "success": ArraySpec(("scene",), "bool"),
+            "candidate": ArraySpec(("scene",), "int32"),  # the dexgrasp candidate solved, -1 none
+            "position_error_m": ArraySpec(("scene",), "float64"),
+            "rotation_error_rad": ArraySpec(("scene",), "float64"),
+        },
+        description="arm joint solutions for the chosen dexterous grasp and its pre-grasp",
+    )
+)
