@@ -30,6 +30,7 @@ class ShowSceneConfig:
     split: str = "train"  # train or test
     seed: int = 0  # placement seed
     big: bool = False  # place in the 16x "big" workspace
+    objects: Path | None = None  # a folder of PartNet-Mobility objects instead of generated ones
     overwrite: bool = False  # replace an existing PNG
 
     def __post_init__(self) -> None:
@@ -42,7 +43,8 @@ def run(cfg: ShowSceneConfig) -> Path:
     from stages.sim.plots import draw_scene
     from stages.sim.scene import capture_demo_scene
 
-    scene = capture_demo_scene(cfg.task, cfg.split, cfg.instance, cfg.seed, big=cfg.big)
+    scene = capture_demo_scene(cfg.task, cfg.split, cfg.instance, cfg.seed, big=cfg.big,
+                               objects_dir=cfg.objects)
     draw_scene(scene, cfg.out)
     typer.echo(
         f"wrote {cfg.out}: {cfg.task} {cfg.split} #{cfg.instance}, seed {cfg.seed}; "
@@ -58,6 +60,9 @@ def cli(
     split: Annotated[str, typer.Option(help="train or test.")] = "train",
     seed: Annotated[int, typer.Option(help="Placement seed.")] = 0,
     big: Annotated[bool, typer.Option("--big", help="16x placement area.")] = False,
+    objects: Annotated[
+        Path | None, typer.Option(help="Folder of PartNet-Mobility objects (docs/objects.md).")
+    ] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing PNG.")] = False,
 ) -> None:
-    run(ShowSceneConfig(task, out, instance, split, seed, big, overwrite))
+    run(ShowSceneConfig(task, out, instance, split, seed, big, objects, overwrite))

@@ -8,6 +8,7 @@ that builds this scene (data generation, grasp planning, the task environments).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,9 +48,14 @@ class SceneSnapshot:
 
 
 def capture_demo_scene(task: str, split: str, instance: int, seed: int, *, big: bool = False,
-                       robot_qpos: NDArray[np.float64] | None = None) -> SceneSnapshot:
-    """Build the world of ``instance``, place it for ``seed``, pose the robot and render both clouds."""
-    inst = get_instance(task, split, instance)
+                       robot_qpos: NDArray[np.float64] | None = None,
+                       objects_dir: Path | None = None) -> SceneSnapshot:
+    """Build the world of ``instance``, place it for ``seed``, pose the robot and render both clouds.
+
+    ``objects_dir`` reads the instance from a folder of PartNet-Mobility objects instead of the
+    generated family (docs/objects.md).
+    """
+    inst = get_instance(task, split, instance, objects_dir=objects_dir)
     rng = placement_rng(task, split, instance, seed)
     xyz, yaw = inst.sample_placement(rng, big=big)
     qpos = np.asarray(HOME_QPOS if robot_qpos is None else robot_qpos, dtype=float)
