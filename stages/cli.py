@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from stages import inspect, objects, run, show_object, show_scene
+from stages import inspect, objects, propose_grasps, run, show_grasps, show_object, show_scene
 from stages.core.errors import DexError
 from stages.core.progress import setup_logging
 
@@ -55,3 +55,5 @@ _register("inspect", inspect)
 _register("objects", objects)
 _register("show-object", show_object)
 _register("show-scene", show_scene)
+_register("propose-grasps", propose_grasps)
+_register("show-grasps", show_grasps)
