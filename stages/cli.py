@@ -9,7 +9,18 @@ from typing import Annotated, Any
 
 import typer
 
-from stages import inspect, objects, propose_grasps, run, show_grasps, show_object, show_scene
+from stages import (
+    build_hand_table,
+    inspect,
+    map_grasps,
+    objects,
+    propose_grasps,
+    run,
+    show_grasps,
+    show_object,
+    show_scene,
+    solve_ik,
+)
 from stages.core.errors import DexError
 from stages.core.progress import setup_logging
 
@@ -56,4 +67,7 @@ _register("objects", objects)
 _register("show-object", show_object)
 _register("show-scene", show_scene)
 _register("propose-grasps", propose_grasps)
+_register("build-hand-table", build_hand_table)
+_register("map-grasps", map_grasps)
+_register("solve-ik", solve_ik)
 _register("show-grasps", show_grasps)

@@ -385,7 +385,9 @@ def read_artifact(
     names = set(art.array_names())
     missing = [a for a in spec.arrays if a not in names]
     if missing:
-        raise CorruptArtifactError(f"{p} lacks required arrays {missing} of {found}")
+        raise CorruptArtifactError(
+            f"{p} lacks required arrays {missing} of {found}; re-create it with `{spec.producer}`"
+        )
     for name, req in spec.arrays.items():
         arr = art[name]
         dims = tuple(arr.metadata.dimension_names or ())

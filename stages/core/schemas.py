@@ -89,6 +89,7 @@ HAND_TABLE = register_schema(
             "hand_qpos": ArraySpec(("bin", "hand_type", "joint"), "float32"),  # B: 16 hand joints
             # palm frame in the two-finger gripper frame, per bin and hand type
             "palm_in_gripper": ArraySpec(("bin", "hand_type", "row", "col"), "float64"),
+            "fit_error_m": ArraySpec(("bin", "hand_type"), "float32"),  # fingertip fit residual
         },
         description="the mapping f(w) -> {B_i1..B_i4}: four Allegro hand types per width bin",
     )
@@ -102,6 +103,9 @@ DEXGRASPS = register_schema(
         arrays={
             "palm_pose": ArraySpec(("scene", "candidate", "row", "col"), "float64"),  # robot base frame
             "hand_qpos": ArraySpec(("scene", "candidate", "joint"), "float32"),  # B
+            # the collision-free approach: backed off along -approach, hand opened
+            "pregrasp_palm_pose": ArraySpec(("scene", "candidate", "row", "col"), "float64"),
+            "pregrasp_hand_qpos": ArraySpec(("scene", "candidate", "joint"), "float32"),
             "hand_type": ArraySpec(("scene", "candidate"), "int8"),
             "source_grasp": ArraySpec(("scene", "candidate"), "int32"),  # row in dex.grasps
             "reject_reason": ArraySpec(("scene", "candidate"), "int8"),  # 0 = collision-free
@@ -128,5 +132,58 @@ IK = register_schema(
             "rotation_error_rad": ArraySpec(("scene",), "float64"),
         },
         description="arm joint solutions for the chosen dexterous grasp and its pre-grasp",
+    )
+)
+
+SEG_DATA = register_schema(
+    Schema(
+        name="dex.seg_data",
+        version=1,
+        producer="dex gen-data --task TASK --kind seg --out OUT.zarr",
+        arrays={
+            "sample": ArraySpec(("sample",), "int64"),  # index within the whole dataset
+            "points": ArraySpec(("sample", "point", "xyz"), "float32"),  # robot base frame
+            "labels": ArraySpec(("sample", "point"), "int8"),  # 1 functional part, 0 the rest
+            "labels_gt": ArraySpec(("sample", "point"), "int8"),  # PointLabel
+            "instance": ArraySpec(("sample",), "int32"),
+            "functional_q": ArraySpec(("sample",), "float64"),
+            "camera_pose": ArraySpec(("sample", "row", "col"), "float64"),  # T_robot_cam
+        },
+        description="initial-camera clouds above the table, functional part vs the rest, "
+        "objects at varying degrees of task completion (PointNet1's training data)",
+    )
+)
+
+PRETRAIN_DATA = register_schema(
+    Schema(
+        name="dex.pretrain_data",
+        version=1,
+        producer="dex gen-data --task TASK --kind pretrain --out OUT.zarr",
+        arrays={
+            "sample": ArraySpec(("sample",), "int64"),
+            "points": ArraySpec(("sample", "point", "xyz"), "float32"),  # robot base frame
+            # functional part 0, object body 1, arm 2, hand 3, -1 none
+            "labels": ArraySpec(("sample", "point"), "int8"),
+            "labels_gt": ArraySpec(("sample", "point"), "int8"),  # PointLabel
+            "instance": ArraySpec(("sample",), "int32"),
+            "robot_qpos": ArraySpec(("sample", "joint"), "float64"),
+            "camera_pose": ArraySpec(("sample", "row", "col"), "float64"),  # T_robot_cam
+        },
+        description="RL-camera observation clouds with the robot near the object, 4-class "
+        "labels (the PPO point branch's pretraining data)",
+    )
+)
+
+MODEL = register_schema(
+    Schema(
+        name="dex.model",
+        version=1,
+        producer="dex train-seg DATA.zarr --val VAL.zarr --out OUT.zarr (or dex pretrain)",
+        arrays={
+            # Weights are under weights/<state-dict name>; meta.arch holds the architecture.
+            "history/train_loss": ArraySpec(("epoch",), "float64"),
+            "history/val_iou": ArraySpec(("epoch", "class"), "float64"),
+        },
+        description="a point-cloud segmentation net: weights, architecture, training record",
     )
 )
