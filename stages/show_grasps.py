@@ -108,23 +108,24 @@ def _hand_collision_boxes() -> tuple[tuple[str, NDArray[np.float64], NDArray[np.
 
 
 def hand_boxes(palm_pose: NDArray[np.float64], hand_qpos: NDArray[np.float64]) -> list[NDArray[np.float64]]:
-    """Corners (8, 3) of every hand collision box with the palm frame at ``palm_pose``.
+    """Corners (8, 3) of every hand collision box with the palm centre at ``palm_pose``.
 
     Args:
-        palm_pose: (4, 4) pose of the ``palm`` link, robot base frame.
+        palm_pose: (4, 4) pose of the ``palm_center`` frame (as dex.dexgrasps stores it), robot
+            base frame.
         hand_qpos: (16,) Allegro joints in ``HAND_JOINT_NAMES`` order.
     """
     import torch
 
-    from stages.sim.robots.kinematics import ARM_JOINT_NAMES, PALM_LINK
+    from stages.sim.robots.kinematics import ARM_JOINT_NAMES, PALM_CENTER_LINK
 
     shapes = _hand_collision_boxes()
-    links = sorted({name for name, _, _ in shapes} | {PALM_LINK})
+    links = sorted({name for name, _, _ in shapes} | {PALM_CENTER_LINK})
     q = torch.zeros(1, len(ARM_JOINT_NAMES) + len(hand_qpos), dtype=torch.float64)
     q[0, len(ARM_JOINT_NAMES):] = torch.as_tensor(np.asarray(hand_qpos, float))
     frames = {k: v[0].numpy() for k, v in _kinematics().frames(q, links).items()}
     # Link poses relative to the palm do not depend on the arm, so any arm pose will do.
-    base_to_palm = np.linalg.inv(frames[PALM_LINK])
+    base_to_palm = np.linalg.inv(frames[PALM_CENTER_LINK])
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
     boxes = []
     for link, T_link_shape, half in shapes:

@@ -52,7 +52,7 @@ INITS = register_schema(
             "seed": ArraySpec(("init",), "int32"),  # placement seed: the env re-places the object
             "object_xyz": ArraySpec(("init", "xyz"), "float64"),  # robot base frame
             "object_yaw": ArraySpec(("init",), "float64"),
-            "palm_pose": ArraySpec(("init", "row", "col"), "float64"),  # palm frame, robot base frame
+            "palm_pose": ArraySpec(("init", "row", "col"), "float64"),  # palm_center, robot base frame
             "grasp_qpos": ArraySpec(("init", "joint"), "float64"),  # 22: arm from IK + hand B
             "mgp_qpos": ArraySpec(("init", "joint"), "float64"),  # palm position only, open hand
             "mgpr_qpos": ArraySpec(("init", "joint"), "float64"),  # position + rotation, open hand
@@ -87,7 +87,7 @@ HAND_TABLE = register_schema(
         arrays={
             "width_m": ArraySpec(("bin",), "float32"),  # bin centres of the two-finger width
             "hand_qpos": ArraySpec(("bin", "hand_type", "joint"), "float32"),  # B: 16 hand joints
-            # palm frame in the two-finger gripper frame, per bin and hand type
+            # palm_center frame in the two-finger gripper frame, per bin and hand type
             "palm_in_gripper": ArraySpec(("bin", "hand_type", "row", "col"), "float64"),
             "fit_error_m": ArraySpec(("bin", "hand_type"), "float32"),  # fingertip fit residual
         },
@@ -101,7 +101,8 @@ DEXGRASPS = register_schema(
         version=1,
         producer="dex map-grasps GRASPS.zarr --scene SCENE.zarr --out OUT.zarr",
         arrays={
-            "palm_pose": ArraySpec(("scene", "candidate", "row", "col"), "float64"),  # robot base frame
+            # palm_center frame, robot base frame
+            "palm_pose": ArraySpec(("scene", "candidate", "row", "col"), "float64"),
             "hand_qpos": ArraySpec(("scene", "candidate", "joint"), "float32"),  # B
             # the collision-free approach: backed off along -approach, hand opened
             "pregrasp_palm_pose": ArraySpec(("scene", "candidate", "row", "col"), "float64"),

@@ -4,6 +4,11 @@ The world is the only place that puts robot, object and sensors together; a robo
 nothing of tasks and an object nothing of robots. Every pose it takes or returns is in the robot
 base frame (see :mod:`stages.sim.layout`).
 
+What the task environments read from it, each in one or two pybullet queries: the hand's
+frames (`hand_frames`), the functional part's pose, goal point and joint (`functional_state`,
+`functional_axis`), who touches what (`hand_contacts`), the palm Jacobian (`palm_jacobian`) and
+the imagined hand points; `reload` rebuilds the simulation (a new instance, or a clean replay).
+
 Example::
 
     from stages.sim.objects import get_instance
@@ -19,6 +24,7 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
 from stages.core.errors import SimulationError
 from stages.sim.bullet import p
@@ -26,9 +32,15 @@ from stages.sim.cameras import Camera
 from stages.sim.layout import ROBOT_BASE_POS, TABLE_HALF_SIZE_M, PointLabel, check_task
 from stages.sim.objects import ObjectInstance, spawn
 from stages.sim.pointcloud import CloudSensor, render_cloud
-from stages.sim.robots.xarm_allegro import JOINT_LOWER, JOINT_UPPER, Robot
+from stages.sim.robots.kinematics import FINGERS, imagined_points_from_poses
+from stages.sim.robots.xarm_allegro import JOINT_LOWER, JOINT_UPPER, PALM_LINK, Robot
 
 TABLE_THICKNESS_M = 0.05
+# The links of each finger group: what the "grasped" rule counts (dexart-benchmark.md).
+FINGER_GROUP_LINKS: dict[str, tuple[str, ...]] = {
+    finger: tuple(f"{finger}_{part}" for part in ("base", "proximal", "medial", "distal", "tip"))
+    for finger in FINGERS
+}
 PEDESTAL_HALF_XY_M = 0.12
 
 # A DexArt-like fixed start: palm 0.49 m in front of the base, facing down, hand open.
@@ -49,6 +61,37 @@ class PhysicsConfig:
     solver_iterations: int = 50
     gravity_mps2: float = -9.81
     lateral_friction: float = 1.0  # hand links, object links and table
+
+
+@dataclass(frozen=True)
+class HandFrames:
+    """The palm and fingertip frames now (one pybullet query), robot base frame."""
+
+    palm_pos: NDArray[np.float64]  # (3,) palm_center origin
+    palm_rot: NDArray[np.float64]  # (3, 3) palm_center rotation
+    palm_linear: NDArray[np.float64]  # (3,) m/s
+    palm_angular: NDArray[np.float64]  # (3,) rad/s
+    tips: NDArray[np.float64]  # (4, 3) ff, mf, rf, th tip origins
+
+
+@dataclass(frozen=True)
+class FunctionalState:
+    """The functional part now (one link and one joint query), robot base frame."""
+
+    link_pos: NDArray[np.float64]  # (3,) the functional link's URDF frame origin
+    link_rot: NDArray[np.float64]  # (3, 3)
+    goal_point: NDArray[np.float64]  # (3,) the red ball, where the part is now
+    q: float  # the functional joint's position
+    qvel: float  # and velocity
+
+
+@dataclass(frozen=True)
+class HandContacts:
+    """Who touches the object now (from pybullet's contact points of the last step)."""
+
+    finger_groups: frozenset[str]  # finger groups (ff, mf, rf, th) touching the functional part
+    palm: bool  # the palm link touches the functional part
+    arm_links: int  # moving arm links (link1 to link6) touching any link of the object
 
 
 def _quat_yaw(yaw: float) -> tuple[float, float, float, float]:
@@ -79,6 +122,8 @@ class World:
         self.instance = instance
         self.physics = physics
         self.base_pos = np.asarray(ROBOT_BASE_POS[task], dtype=float)
+        # Cloud sensors by instance name, with the (robot, object) body ids they were built for.
+        self._sensors: dict[str, tuple[CloudSensor, tuple[int, int]]] = {}
         self.client = p.connect(p.GUI if connection == "gui" else p.DIRECT)
         if self.client < 0:
             raise SimulationError("pybullet could not connect; is another GUI session open?")
@@ -87,7 +132,6 @@ class World:
         except BaseException:
             p.disconnect(self.client)
             raise
-        self._sensor: CloudSensor | None = None
 
     # ---- construction -------------------------------------------------------------------
     def _build(self, with_robot: bool) -> None:
@@ -113,6 +157,21 @@ class World:
             for static in self.static_ids:
                 for link in (-1, 0):
                     p.setCollisionFilterPair(self.robot.body_id, static, link, -1, 0, physicsClientId=c)
+            robot = self.robot
+            # The moving arm links, link1 to link6: the base cannot move out of a contact (a
+            # toilet placed near the pedestal can touch it from the start).
+            self._arm_links = frozenset(robot.arm_link_indices()) - {-1}
+            self._palm_link = robot.link_index(PALM_LINK)
+            self._finger_group_of = {
+                robot.link_index(name): finger
+                for finger, names in FINGER_GROUP_LINKS.items()
+                for name in names
+            }
+            # calculateJacobian wants every movable joint in index order; palm_jacobian passes
+            # JOINT_NAMES order, which the composed URDF keeps.
+            if list(robot.joint_indices) != sorted(robot.joint_indices):
+                raise SimulationError("the robot URDF's joint order is not JOINT_NAMES order")
+            self._imagined_links = [int(link) for link in robot.imagined_links]
         self._load_object()
 
     def _static_box(self, half, pos, rgba) -> int:
@@ -122,6 +181,25 @@ class World:
         body = p.createMultiBody(0, col, vis, basePosition=pos, physicsClientId=c)
         p.changeDynamics(body, -1, lateralFriction=self.physics.lateral_friction, physicsClientId=c)
         return body
+
+    def reload(self, instance: ObjectInstance | None = None) -> None:
+        """Rebuild the simulation from scratch, with ``instance`` (same task) as its object.
+
+        pybullet replays a scene exactly only from a fresh world: teleports and even
+        ``restoreState`` leave contact and solver caches behind (bullet3 issues 2442, 3993,
+        4387), so an environment that must repeat a seeded episode rebuilds at every reset.
+        The bodies come back with the same ids, so each instance's cloud sensor is kept (the
+        robot's meshes take about 0.1 s to sample; the rebuild itself about 40 ms).
+
+        Args:
+            instance: the new object; None keeps the current one.
+        """
+        if instance is not None:
+            if instance.task != self.task:
+                raise SimulationError(f"cannot put a {instance.task} instance into a {self.task} world")
+            self.instance = instance
+        p.resetSimulation(physicsClientId=self.client)
+        self._build(self.robot is not None)
 
     def _load_object(self) -> None:
         c, inst = self.client, self.instance
@@ -178,13 +256,17 @@ class World:
         """The fast cloud renderer of the object and robot, built on first use.
 
         The table and pedestal are left out: the task crop removes them and they hide nothing
-        inside it, but they are most of a scene's surface.
+        inside it, but they are most of a scene's surface. One is kept per instance, for
+        `reload`.
         """
-        if self._sensor is None:
+        ids = (-1 if self.robot is None else self.robot.body_id, self.object_id)
+        cached = self._sensors.get(self.instance.name)
+        if cached is None or cached[1] != ids:
             labels = self.link_labels()
             bodies = [(b, lab) for b, lab in labels.items() if b not in self.static_ids]
-            self._sensor = CloudSensor(bodies, client=self.client, robot_base_pos=self.base_pos)
-        return self._sensor
+            sensor = CloudSensor(bodies, client=self.client, robot_base_pos=self.base_pos)
+            self._sensors[self.instance.name] = cached = (sensor, ids)
+        return cached[0]
 
     def cloud(self, camera: Camera, fast: bool = True) -> tuple[NDArray[np.float32], NDArray[np.int8]]:
         """A labelled cloud (robot base frame) seen by ``camera``: fast path or TinyRenderer."""
@@ -224,6 +306,130 @@ class World:
         pos, quat = np.asarray(state[4]), state[5]
         rot = np.asarray(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
         return pos + rot @ np.asarray(self.instance.goal_point_local) - self.base_pos
+
+    def functional_state(self) -> FunctionalState:
+        """Pose, goal point and joint state of the functional part, in two pybullet calls."""
+        c = self.client
+        state = p.getLinkState(self.object_id, self.functional_link, computeForwardKinematics=True,
+                               physicsClientId=c)
+        rot = np.asarray(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        pos = np.asarray(state[4])
+        q, qvel = p.getJointState(self.object_id, self.functional_joint, physicsClientId=c)[:2]
+        goal = pos + rot @ np.asarray(self.instance.goal_point_local) - self.base_pos
+        return FunctionalState(pos - self.base_pos, rot, goal, float(q), float(qvel))
+
+    def hand_frames(self) -> HandFrames:
+        """Palm and fingertip frames and the palm's velocity, in one pybullet call.
+
+        The robot base is unrotated, so world axes are robot base axes.
+        """
+        robot = self._require_robot()
+        links = [robot.palm_center_link, *robot.tip_links.tolist()]
+        states = p.getLinkStates(robot.body_id, links, computeLinkVelocity=True,
+                                 computeForwardKinematics=True, physicsClientId=self.client)
+        palm = states[0]
+        return HandFrames(
+            palm_pos=np.asarray(palm[4]) - self.base_pos,
+            palm_rot=np.asarray(p.getMatrixFromQuaternion(palm[5])).reshape(3, 3),
+            palm_linear=np.asarray(palm[6]),
+            palm_angular=np.asarray(palm[7]),
+            tips=np.asarray([s[4] for s in states[1:]]) - self.base_pos,
+        )
+
+    def joint_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(22,) robot joint positions and (22,) velocities, ``JOINT_NAMES`` order, one call."""
+        robot = self._require_robot()
+        states = p.getJointStates(robot.body_id, robot.joint_indices.tolist(),
+                                  physicsClientId=self.client)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def functional_pose(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The functional link's URDF frame now: position and (3, 3) rotation, robot base frame."""
+        state = p.getLinkState(self.object_id, self.functional_link, computeForwardKinematics=True,
+                               physicsClientId=self.client)
+        rot = np.asarray(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        return np.asarray(state[4]) - self.base_pos, rot
+
+    def functional_axis(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """A point on the functional joint's axis and its unit direction now, robot base frame.
+
+        pybullet puts a link's URDF frame at its parent joint, so the frame origin is on the axis.
+        """
+        pos, rot = self.functional_pose()
+        axis = np.asarray(p.getJointInfo(self.object_id, self.functional_joint,
+                                         physicsClientId=self.client)[13], dtype=float)
+        axis = rot @ axis
+        return pos, axis / np.linalg.norm(axis)
+
+    def object_velocity(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The object base's linear (m/s) and angular (rad/s) velocity."""
+        linear, angular = p.getBaseVelocity(self.object_id, physicsClientId=self.client)
+        return np.asarray(linear), np.asarray(angular)
+
+    def hand_contacts(self) -> HandContacts:
+        """Finger groups and palm touching the functional part, arm links touching the object.
+
+        Reads the contact points of the last physics step; call it after `step`.
+        """
+        robot = self._require_robot()
+        groups: set[str] = set()
+        palm = False
+        arm: set[int] = set()
+        for contact in p.getContactPoints(robot.body_id, self.object_id, physicsClientId=self.client):
+            link, object_link = contact[3], contact[4]
+            if link in self._arm_links:
+                arm.add(link)
+            elif object_link in self.functional_links:
+                if link == self._palm_link:
+                    palm = True
+                elif link in self._finger_group_of:
+                    groups.add(self._finger_group_of[link])
+        return HandContacts(frozenset(groups), palm, len(arm))
+
+    def refresh_contacts(self) -> None:
+        """Recompute contact points without stepping (after teleporting bodies at a reset)."""
+        p.performCollisionDetection(physicsClientId=self.client)
+
+    def palm_jacobian(self, q: ArrayLike | None = None, link: int | None = None) -> NDArray[np.float64]:
+        """(6, 6) arm Jacobian of a hand frame (default ``palm_center``).
+
+        Rows are the frame origin's linear velocity then the angular velocity, in the robot base
+        frame (the base is unrotated, so pybullet's world axes are the base axes); columns are
+        the six arm joints.
+
+        Args:
+            q: (22,) joint positions in ``JOINT_NAMES`` order to take it at (the current ones
+                when just read: saves a query); None reads them.
+            link: the hand frame's link index; None is ``palm_center``.
+        """
+        robot = self._require_robot()
+        if q is None:
+            q, _ = self.joint_state()
+        q = [float(v) for v in np.asarray(q)]
+        zeros = [0.0] * len(q)
+        linear, angular = p.calculateJacobian(
+            robot.body_id, robot.palm_center_link if link is None else link, [0.0, 0.0, 0.0], q,
+            zeros, zeros, physicsClientId=self.client,
+        )
+        return np.vstack([np.asarray(linear)[:, :6], np.asarray(angular)[:, :6]])
+
+    def imagined_points(self) -> NDArray[np.float64]:
+        """(96, 3) DexArt's imagined hand points now, robot base frame: `Robot.imagined_points`
+        in one pybullet query (about 5x faster)."""
+        robot = self._require_robot()
+        states = p.getLinkStates(robot.body_id, self._imagined_links, computeForwardKinematics=True,
+                                 physicsClientId=self.client)
+        poses = np.zeros((len(states), 4, 4))
+        # pybullet's quaternions are (x, y, z, w), scipy's default order
+        poses[:, :3, :3] = Rotation.from_quat([s[5] for s in states]).as_matrix()
+        poses[:, :3, 3] = np.array([s[4] for s in states]) - self.base_pos
+        poses[:, 3, 3] = 1.0
+        return imagined_points_from_poses(poses)
+
+    def _require_robot(self) -> Robot:
+        if self.robot is None:
+            raise SimulationError("this world has no robot; build it with with_robot=True")
+        return self.robot
 
     def step(self, n: int = 1) -> None:
         for _ in range(n):

@@ -17,7 +17,7 @@ from stages.grasping.grasp_array import read_grasps
 from stages.propose_grasps import ProposeGraspsConfig
 from stages.propose_grasps import run as propose
 from stages.show_grasps import ShowGraspsConfig, _hand_collision_boxes, hand_boxes, run
-from stages.sim.robots.kinematics import PALM_LINK, HandArmKinematics
+from stages.sim.robots.kinematics import PALM_CENTER_LINK, PALM_LINK, HandArmKinematics
 
 
 def _grasping_fixtures():
@@ -52,6 +52,8 @@ def _write_dexgrasps(path: Path, grasps_path: Path, n_scenes: int, chosen: int) 
         w.array("source_grasp", np.zeros((n_scenes, 1), np.int32), dims=("scene", "candidate"))
         w.array("reject_reason", np.zeros((n_scenes, 1), np.int8), dims=("scene", "candidate"))
         w.array("camera_distance_m", np.ones((n_scenes, 1), np.float32), dims=("scene", "candidate"))
+        w.array("pregrasp_palm_pose", palm, dims=("scene", "candidate", "row", "col"))
+        w.array("pregrasp_hand_qpos", np.zeros((n_scenes, 1, 16), np.float32), dims=("scene", "candidate", "joint"))
         w.array("count", np.ones(n_scenes, np.int32), dims=("scene",))
         w.array("chosen", np.full(n_scenes, chosen, np.int32), dims=("scene",))
     return path
@@ -61,8 +63,8 @@ def test_hand_boxes_put_the_links_where_the_robot_has_them() -> None:
     q = torch.as_tensor(np.random.default_rng(0).uniform(-0.5, 0.5, (1, 22)))
     shapes = _hand_collision_boxes()
     assert len(shapes) == 21 and {name for name, _, _ in shapes} >= {PALM_LINK, "th_distal"}
-    frames = HandArmKinematics().frames(q, [PALM_LINK] + sorted({n for n, _, _ in shapes}))
-    boxes = hand_boxes(frames[PALM_LINK][0].numpy(), q[0, 6:].numpy())
+    frames = HandArmKinematics().frames(q, [PALM_CENTER_LINK] + sorted({n for n, _, _ in shapes}))
+    boxes = hand_boxes(frames[PALM_CENTER_LINK][0].numpy(), q[0, 6:].numpy())
     for (link, T_link_shape, half), corners in zip(shapes, boxes, strict=True):
         expected = frames[link][0].numpy() @ T_link_shape
         np.testing.assert_allclose(corners.mean(axis=0), expected[:3, 3], atol=1e-6)

@@ -1,0 +1,221 @@
+"""Configs of the task environments: the reward's coefficients, each task's rules, the options.
+
+Every number of the MDP that is not physics lives here, in frozen dataclasses, so a run's
+config says exactly which reward and which success rule it trained against.
+
+The reward is the paper's (§Method, Reinforcement Learning)::
+
+    R = alpha * r_in + beta * r_co + eta * r_re
+    r_in  = r_finger + r_palm
+    r_finger = sum over fingertips i of min(-|X_i - X_object|, lambda)
+    r_palm   = -min(angle(Y_palm, Y_object), gamma)
+    r_co  = Progress(task) + delta * IsCompletion * (H_s - H_c)
+    r_re  = r_robot + r_en
+    r_robot = -(|G_{t+1,palm} - G_{t,palm}| + q_vel)
+    r_en    = -sum over arm links j of IsCollision(j, object)
+
+How the text is read where it leaves room:
+
+* ``r_finger``: taken literally. ``-|X_i - X_object|`` is never positive, so ``lambda`` must be
+  negative to act: it is a ceiling, reached when a fingertip is within ``-lambda`` of the goal
+  point, so the term stops pulling once the finger is at the part and does not jump as
+  contacts come and go (the paper's "prevent abrupt changes"). A fingertip touches the part's
+  surface, not the red ball's centre, so the ceiling also stops it pushing into the part.
+* ``r_palm``: the text prints ``min(|Y_palm - Y_object|, gamma)`` with a plus sign, which would
+  reward turning the palm away from the part; we read it as the penalty the prose describes
+  ("ensures that the proper amount of force is applied"), capped at ``gamma``. Rotations of a
+  palm and of a lid have no common zero, so ``Y`` is each one's rotation since the episode
+  started: the term is the angle between how far the palm turned and how far the functional
+  part turned, 0 while the hand turns rigidly with the part (what a held lid or lever needs).
+* ``X``: the four fingertip frames (``ff_tip`` ... ``th_tip``); ``X_object`` and the goal
+  point: the functional part's red ball where the part is now; the palm is ``palm_center``.
+* ``IsCompletion``: the task's success now; ``H_s`` the horizon, ``H_c`` the step just taken
+  (1 to ``H_s``), so finishing early pays more.
+* ``Progress(task)``: the object's progress (0 at the start state, 1 done); for the bucket,
+  whose success also needs the base lifted, the mean of the handle's progress and the lift's
+  share of the required lift (capped at 1), so that lifting is rewarded before it succeeds.
+* ``|G_{t+1} - G_t|``: the norm of the palm's 6-D motion over the step (translation in m and
+  rotation vector in rad); ``q_vel``: the norm of the six arm joint velocities (rad/s).
+* ``IsCollision(j, object)``: arm link ``j`` (the paper's "joint meshes": ``link1`` to
+  ``link6``, the links the arm's joints move) touches any link of the object in the last
+  physics step; the hand's links and the fixed base do not count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from stages.core.errors import ConfigError, UnknownNameError
+from stages.sim.objects import check_split
+
+INIT_MODES: tuple[str, ...] = ("fixed", "grasp", "mgp", "mgpr")
+WORKSPACES: tuple[str, ...] = ("normal", "big")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Coefficients of the paper's reward (see the module docstring for each term).
+
+    The paper gives none of the values; these are ours, chosen so that the terms have similar
+    magnitudes per step (r_in about -0.5 near the part, r_co up to about 1 before success, r_re
+    about -0.1 in smooth motion).
+    """
+
+    alpha: float = 0.5  # weight of r_in
+    beta: float = 1.0  # weight of r_co
+    eta: float = 0.1  # weight of r_re
+    finger_lambda: float = -0.03  # lambda: ceiling of each fingertip's -distance (m), <= 0
+    palm_gamma: float = 1.0  # gamma: cap of the palm's rotation error (rad), > 0
+    completion_delta: float = 0.01  # delta: the completion bonus per remaining step
+    palm_motion_weight: float = 1.0  # weight of |G_{t+1} - G_t| in r_robot (the paper's 1)
+    arm_qvel_weight: float = 1.0  # weight of q_vel in r_robot (the paper's 1)
+    collision_weight: float = 1.0  # weight of each colliding arm link in r_en (the paper's 1)
+
+    def __post_init__(self) -> None:
+        if self.finger_lambda > 0:
+            raise ConfigError(f"finger_lambda must be <= 0 (a ceiling on -distance), got "
+                              f"{self.finger_lambda}")
+        if self.palm_gamma <= 0:
+            raise ConfigError(f"palm_gamma must be > 0 (a cap in rad), got {self.palm_gamma}")
+
+
+@dataclass(frozen=True)
+class GraspRule:
+    """DexArt's "grasped": the palm near the functional part and enough of the hand on it."""
+
+    palm_distance_m: float  # palm_center within this of the goal point
+    min_finger_groups: int  # finger groups (ff, mf, rf, th) touching the functional part
+    needs_palm: bool  # the palm link must touch the functional part too
+
+
+@dataclass(frozen=True)
+class TaskRules:
+    """One task's success rule (dexart-benchmark.md), checked at every step."""
+
+    task: str
+    grasp: GraspRule
+    success_needs_grasp: bool
+    success_progress: float | None = None  # progress above this (laptop, toilet, bucket)
+    success_angle_rad: float | None = None  # functional joint turned more than this (faucet)
+    success_lift_m: float | None = None  # object base lifted more than this (bucket)
+
+
+TASK_RULES: dict[str, TaskRules] = {
+    "laptop": TaskRules("laptop", GraspRule(0.2, 2, True), True, success_progress=0.95),
+    "faucet": TaskRules("faucet", GraspRule(0.2, 2, True), True, success_angle_rad=1.5),
+    "bucket": TaskRules("bucket", GraspRule(0.2, 3, False), False, success_progress=0.7,
+                        success_lift_m=0.25),
+    "toilet": TaskRules("toilet", GraspRule(0.1, 2, False), True, success_progress=0.95),
+}
+
+
+# The "fixed" init mode's arm joints (DexArt's fixed start, the hand open): World.HOME_QPOS's
+# (None) except where home puts the hand into the object, found over 50 train placements:
+# into the taller faucets (35 of 50) and the toilet's tank (12 of 50). There the palm, still
+# facing down, is raised to (0.45, 0, 0.40) and (0.30, 0, 0.30) in the robot base frame.
+FIXED_ARM_QPOS: dict[str, tuple[float, ...] | None] = {
+    "laptop": None,
+    "faucet": (-0.006, -0.107, -1.274, 0.0, 1.381, -0.006),
+    "bucket": None,
+    "toilet": (-0.008, -0.619, -0.549, 0.0, 1.169, -0.008),
+}
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """How the 22-D action drives the robot (DexArt's action scaling)."""
+
+    max_linear_mps: float = 1.0  # palm linear speed at |action| = 1
+    max_angular_radps: float = 1.0  # palm angular speed at |action| = 1
+    damping: float = 0.05  # damped least squares: J^T (J J^T + damping^2 I)^-1
+    max_arm_qvel_radps: float = 3.141592653589793  # arm joint velocities clipped to this
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Options of a task environment; ``gymnasium.make(id, **fields)`` sets them.
+
+    Attributes:
+        split: the object split, train or test.
+        instances: instance indices to draw from at each reset; None: all of the split.
+        workspace: "normal" placement noise, or "big" (16x the area, the paper's hard setting).
+        init_mode: "fixed" (DexArt's fixed arm pose, `FIXED_ARM_QPOS`, open hand, wherever the
+            object is), "grasp" (a planned grasp),
+            "mgp" (its palm position only) or "mgpr" (its palm position and rotation).
+        inits_path: the ``dex.inits`` artifact the grasp-based modes start from.
+        horizon: steps per episode; the episode is truncated after it.
+        imagined_points: append the 96 imagined hand points to the observed cloud.
+        cloud_points: points in the observed cloud (DexArt: 512).
+        objects_dir: a folder of PartNet-Mobility objects to use instead of generated ones.
+        info_labels: put the observed points' ground-truth labels in ``info["point_labels"]``.
+        reward: the reward's coefficients.
+        control: the action's scaling.
+        solver_iterations: pybullet's constraint solver iterations per physics step; 50 is what
+            reference/pybullet-physics.md measured to work. 20 gave the scripted controllers the
+            same overall success on the test objects (82 of 96 placements, 81 at 50; the faucet
+            16 of 24, 18 at 50) at about 0.7x the physics cost, 1.2-1.5x the env steps/s.
+        max_object_speed_mps: faster than this, the simulation has blown up (truncate).
+        max_joint_speed_radps: a robot or object joint faster than this has blown up.
+    """
+
+    split: str = "train"
+    instances: tuple[int, ...] | None = None
+    workspace: str = "normal"
+    init_mode: str = "fixed"
+    inits_path: Path | None = None
+    horizon: int = 250
+    imagined_points: bool = True
+    cloud_points: int = 512
+    objects_dir: Path | None = None
+    info_labels: bool = False
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    solver_iterations: int = 50
+    # Far above what contact gives (measured: fingers up to ~95 rad/s under random actions,
+    # objects under 1 m/s); an exploding contact or a NaN gives far more.
+    max_object_speed_mps: float = 20.0
+    max_joint_speed_radps: float = 1000.0
+
+    def __post_init__(self) -> None:
+        check_split(self.split)
+        _check_choice("workspace", self.workspace, WORKSPACES)
+        _check_choice("init_mode", self.init_mode, INIT_MODES)
+        if self.init_mode != "fixed" and self.inits_path is None:
+            raise ConfigError(f"init_mode {self.init_mode!r} starts from planned grasps; pass "
+                              "inits_path=PATH of a dex.inits artifact (dex plan-inits)")
+        if self.horizon < 1:
+            raise ConfigError(f"horizon must be >= 1, got {self.horizon}")
+        if self.solver_iterations < 1:
+            raise ConfigError(f"solver_iterations must be >= 1, got {self.solver_iterations}")
+        if self.cloud_points < 1:
+            raise ConfigError(f"cloud_points must be >= 1, got {self.cloud_points}")
+        if self.instances is not None:
+            object.__setattr__(self, "instances", tuple(int(i) for i in self.instances))
+            if not self.instances:
+                raise ConfigError("instances is empty; pass None for every instance of the split")
+        if self.inits_path is not None:
+            object.__setattr__(self, "inits_path", Path(self.inits_path))
+        if self.objects_dir is not None:
+            object.__setattr__(self, "objects_dir", Path(self.objects_dir))
+
+    @property
+    def big(self) -> bool:
+        return self.workspace == "big"
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> EnvConfig:
+        """An EnvConfig from ``gymnasium.make`` keyword arguments, naming any unknown one."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise ConfigError(f"unknown env option(s) {', '.join(unknown)}; expected some of "
+                              f"{', '.join(sorted(known))}")
+        return cls(**kwargs)
+
+
+def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise UnknownNameError(f"unknown {name} {value!r}; expected one of {', '.join(choices)}")
+

@@ -1,0 +1,81 @@
+"""Planned initial grasps (``dex.inits``) as the grasp-based init modes read them.
+
+A row is one placement ``(instance, seed)``: the object where ``placement_rng(task, split,
+instance, seed)`` put it when the grasp was planned, and three start states of the robot
+(``grasp_qpos``, ``mgp_qpos``, ``mgpr_qpos``). The environment re-places the object from the
+same seed and refuses a row whose stored placement differs (another workspace, other objects).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stages.core.artifacts import read_artifact
+from stages.core.errors import ConfigError
+
+QPOS_ARRAY = {"grasp": "grasp_qpos", "mgp": "mgp_qpos", "mgpr": "mgpr_qpos"}
+# Placements are recomputed from the seed: only float round-off may differ.
+PLACEMENT_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class InitialGrasps:
+    """The rows of a ``dex.inits`` artifact, in memory (they are small)."""
+
+    path: Path
+    task: str
+    split: str
+    instance: NDArray[np.int32]  # (N,)
+    seed: NDArray[np.int32]  # (N,) placement seed
+    object_xyz: NDArray[np.float64]  # (N, 3) robot base frame
+    object_yaw: NDArray[np.float64]  # (N,)
+    palm_pose: NDArray[np.float64]  # (N, 4, 4) palm_center frame, robot base frame
+    qpos: dict[str, NDArray[np.float64]]  # init mode -> (N, 22)
+    valid: NDArray[np.bool_]  # (N,)
+
+    @classmethod
+    def read(cls, path: Path, task: str, split: str) -> InitialGrasps:
+        """Read and check an artifact planned for ``task`` and ``split``."""
+        art = read_artifact(path, "dex.inits")
+        found = (art.meta.get("task"), art.meta.get("split"))
+        if found != (task, split):
+            raise ConfigError(f"{path} holds grasps for task {found[0]!r}, split {found[1]!r}; "
+                              f"this environment is {task!r}, {split!r}: pass the matching "
+                              "inits_path or split")
+        qpos = {mode: art.load(name).astype(np.float64) for mode, name in QPOS_ARRAY.items()}
+        return cls(Path(path), task, split, art.load("instance"), art.load("seed"),
+                   art.load("object_xyz"), art.load("object_yaw"), art.load("palm_pose"), qpos,
+                   art.load("valid").astype(bool))
+
+    def rows(self, instances: tuple[int, ...]) -> NDArray[np.intp]:
+        """Valid rows whose instance is one of ``instances``; raises if there is none."""
+        rows = np.flatnonzero(self.valid & np.isin(self.instance, instances))
+        if len(rows) == 0:
+            raise ConfigError(f"{self.path} has no valid grasp for instances {list(instances)}; "
+                              f"it has valid grasps for {sorted(set(self.instance[self.valid].tolist()))}")
+        return rows
+
+    def lookup(self, instance: int, seed: int) -> int:
+        """The valid row of placement ``(instance, seed)``."""
+        hits = np.flatnonzero((self.instance == instance) & (self.seed == seed) & self.valid)
+        if len(hits) == 0:
+            raise ConfigError(f"{self.path} has no valid grasp for instance {instance}, placement "
+                              f"seed {seed}; omit the placement seed to draw a planned one")
+        return int(hits[0])
+
+    def check_placement(self, row: int, xyz: NDArray[np.float64], yaw: float) -> None:
+        """Raise unless the placement drawn now is the one the grasp was planned for."""
+        stored_xyz, stored_yaw = self.object_xyz[row], float(self.object_yaw[row])
+        d_yaw = abs(np.arctan2(np.sin(yaw - stored_yaw), np.cos(yaw - stored_yaw)))
+        if np.abs(stored_xyz - xyz).max() > PLACEMENT_TOLERANCE or d_yaw > PLACEMENT_TOLERANCE:
+            raise ConfigError(
+                f"{self.path}: instance {self.instance[row]}, seed {self.seed[row]} was planned "
+                f"with the object at {np.round(stored_xyz, 4).tolist()}, yaw {stored_yaw:.4f}, "
+                f"but this environment places it at {np.round(xyz, 4).tolist()}, yaw {yaw:.4f}; "
+                "the artifact was planned for another workspace or object set: pass the same "
+                "workspace and objects_dir, or re-plan it with dex plan-inits"
+            )

@@ -1,0 +1,305 @@
+"""The task environments: gymnasium/SB3 conformance, the MDP's pieces, init modes, blow-ups."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import stages.sim.tasks
+from stages.core.errors import ConfigError, DexError
+from stages.sim.bullet import p
+from stages.sim.layout import TASKS
+from stages.sim.objects import N_INSTANCES
+from stages.sim.tasks import ENV_IDS, REGISTERED_ENVS, env_class, register_envs
+from stages.sim.tasks.base import REWARD_TERMS
+from stages.sim.tasks.config import RewardConfig
+from stages.sim.tasks.scripted import write_scripted_inits
+
+torch.set_num_threads(1)
+
+STATUS_KEYS = ("success", "success_ever", "progress", "grasped", "finger_groups", "palm_contact",
+               "arm_collisions", "lift_m", "instance", "placement_seed", "sim_unstable")
+
+
+def make(task: str, **options) -> gymnasium.Env:
+    options.setdefault("instances", (0,))
+    return gymnasium.make(ENV_IDS[task], split="test", **options)
+
+
+@pytest.fixture(scope="module")
+def inits(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Factory of small scripted ``dex.inits`` artifacts, one per task, built on first use."""
+    # Module scope runs before conftest's per-test cache isolation: set the same cache here.
+    cache = tmp_path_factory.getbasetemp() / "dex-cache"
+    root = tmp_path_factory.mktemp("inits")
+
+    class Factory(dict):
+        def __missing__(self, task: str) -> Path:
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setenv("DEX_CACHE", str(cache))
+                self[task] = write_scripted_inits(task, "test", [0, 1], [0, 1], root / f"{task}.zarr")
+            return self[task]
+
+    return Factory()
+
+
+def test_ids_are_registered_once_and_resolve_to_the_task_classes():
+    register_envs()
+    register_envs()  # idempotent
+    assert set(ENV_IDS) == set(TASKS)
+    for task, env_id in ENV_IDS.items():
+        assert env_id in gymnasium.registry and env_id in REGISTERED_ENVS
+        assert env_class(env_id).task == task
+    with pytest.raises(DexError, match="expected one of"):
+        env_class("dex/Fuacet-v0")
+
+
+def test_module_prefixed_id_makes_the_env_without_an_import():
+    env = gymnasium.make("stages.sim.tasks:dex/Laptop-v0", split="test", instances=(0,))
+    assert env.unwrapped.task == "laptop"
+    env.close()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_make_reset_step_close(task):
+    env = make(task)
+    obs, info = env.reset(seed=0)
+    assert obs["points"].shape == (608, 3) and obs["points"].dtype == np.float32
+    assert obs["state"].shape == (32,) and obs["goal"].shape == (9,)
+    assert env.observation_space.contains(obs)
+    assert set(STATUS_KEYS) <= set(info) and "point_labels" not in info
+    goal_rot = obs["goal"][3:].reshape(2, 3)
+    np.testing.assert_allclose(np.linalg.norm(goal_rot, axis=1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(obs["points"][512:], env.unwrapped.world.robot.imagined_points(),
+                               atol=1e-5)
+    for k in range(5):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert np.isfinite(reward) and not terminated and not truncated
+        assert set(REWARD_TERMS) <= set(info) and set(STATUS_KEYS) <= set(info)
+        assert obs["state"][-1] == pytest.approx((k + 1) / 250)
+    env.close()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_gymnasium_and_sb3_checkers_pass(task):
+    env = make(task)
+    with warnings.catch_warnings():
+        # Unbounded Box spaces are honest here (points and velocities have no hard bounds);
+        # SB3 also recommends flattening the (608, 3) cloud, which its policies do not need.
+        warnings.filterwarnings("ignore", message=".*infinity.*")
+        warnings.filterwarnings("ignore", message=".*unconventional shape.*")
+        gym_check_env(env.unwrapped, skip_render_check=True)
+        sb3_check_env(env.unwrapped, warn=True)
+    env.close()
+
+
+@pytest.mark.parametrize("task", ["bucket", "laptop"])
+def test_seeded_reset_replays_the_episode_exactly(task):
+    env = make(task, instances=(0, 1))
+    actions = np.random.default_rng(0).uniform(-1, 1, (4, 22)).astype(np.float32)
+
+    def rollout(seed):
+        obs, info = env.reset(seed=seed)
+        frames = [obs]
+        rewards = []
+        for a in actions:
+            obs, reward, *_ = env.step(a)
+            frames.append(obs)
+            rewards.append(reward)
+        return frames, rewards, info
+
+    first, second = rollout(7), rollout(7)
+    for a, b in zip(first[0], second[0], strict=True):
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+    assert first[1] == second[1]
+    other = rollout(8)
+    assert (other[2]["placement_seed"], other[2]["instance"]) != (first[2]["placement_seed"],
+                                                                   first[2]["instance"]) or \
+        not np.array_equal(other[0][0]["points"], first[0][0]["points"])
+    env.close()
+
+
+def test_env_randomness_never_touches_the_global_generators():
+    np.random.seed(123)
+    before = np.random.get_state()[1].copy()
+    env = make("faucet")
+    env.reset(seed=1)
+    env.step(env.action_space.sample())
+    np.testing.assert_array_equal(np.random.get_state()[1], before)
+    env.close()
+
+
+def test_reward_is_the_weighted_sum_of_the_reported_terms():
+    rc = RewardConfig(alpha=0.7, beta=2.0, eta=0.3, finger_lambda=-0.05, palm_gamma=0.5,
+                      completion_delta=0.02)
+    env = make("laptop", reward=rc)
+    env.reset(seed=2)
+    rng = np.random.default_rng(1)
+    for _ in range(6):
+        _, reward, *_, info = env.step(rng.uniform(-1, 1, 22).astype(np.float32))
+        assert info["r_in"] == pytest.approx(info["r_finger"] + info["r_palm"])
+        assert info["r_co"] == pytest.approx(info["progress_term"] + info["completion_bonus"])
+        assert info["r_re"] == pytest.approx(info["r_robot"] + info["r_en"])
+        assert info["r_robot"] == pytest.approx(-(info["palm_motion"] + info["arm_qvel"]))
+        assert info["r_en"] == pytest.approx(-info["arm_collisions"])
+        assert reward == pytest.approx(0.7 * info["r_in"] + 2.0 * info["r_co"] + 0.3 * info["r_re"])
+        assert info["r_finger"] <= 4 * rc.finger_lambda + 1e-9  # the ceiling of each fingertip
+        assert -rc.palm_gamma - 1e-9 <= info["r_palm"] <= 0.0
+        assert info["completion_bonus"] == (0.0 if not info["success"] else pytest.approx(
+            0.02 * (250 - env.unwrapped.t)))
+    env.close()
+
+
+def test_bad_reward_coefficients_are_refused():
+    with pytest.raises(ConfigError, match="finger_lambda"):
+        RewardConfig(finger_lambda=0.1)
+    with pytest.raises(ConfigError, match="palm_gamma"):
+        RewardConfig(palm_gamma=0.0)
+
+
+def test_nan_and_misshapen_actions_raise_a_one_line_config_error():
+    env = make("toilet")
+    env.reset(seed=0)
+    bad = np.zeros(22, np.float32)
+    bad[3] = np.nan
+    with pytest.raises(ConfigError, match=r"NaN or inf at indices \[3\]"):
+        env.step(bad)
+    with pytest.raises(ConfigError, match="22 values"):
+        env.step(np.zeros(21, np.float32))
+    env.close()
+
+
+def test_options_are_checked_with_messages_that_name_the_choices(inits):
+    with pytest.raises(ConfigError, match="unknown env option"):
+        make("laptop", horizn=10)
+    with pytest.raises(DexError, match="expected one of fixed, grasp, mgp, mgpr"):
+        make("laptop", init_mode="grsp")
+    with pytest.raises(ConfigError, match="inits_path"):
+        make("laptop", init_mode="grasp")
+    with pytest.raises(ConfigError, match="out of range"):
+        make("laptop", instances=(N_INSTANCES["test"],))
+    env = make("laptop")
+    with pytest.raises(ConfigError, match="not in this env's instances"):
+        env.reset(options={"instance": 5})
+    with pytest.raises(ConfigError, match="unknown reset option"):
+        env.reset(options={"seed": 5})
+    env.close()
+    with pytest.raises(ConfigError, match="task 'laptop'"):
+        make("faucet", init_mode="grasp", inits_path=inits["laptop"])
+
+
+def test_horizon_labels_and_imagined_point_options():
+    env = make("faucet", horizon=3, imagined_points=False, info_labels=True)
+    obs, info = env.reset(seed=0)
+    assert obs["points"].shape == (512, 3) and info["point_labels"].shape == (512,)
+    truncated = [env.step(env.action_space.sample())[3] for _ in range(3)]
+    assert truncated == [False, False, True]
+    env.close()
+
+
+@pytest.mark.parametrize("mode", ["grasp", "mgp", "mgpr"])
+def test_init_modes_start_the_robot_where_the_artifact_says(inits, mode):
+    from stages.core.artifacts import read_artifact
+
+    art = read_artifact(inits["laptop"], "dex.inits")
+    valid = np.flatnonzero(art.load("valid"))
+    assert len(valid), "the scripted factory planned no valid grasp"
+    row = int(valid[0])
+    instance, seed = int(art.load("instance")[row]), int(art.load("seed")[row])
+    env = make("laptop", instances=(0, 1), init_mode=mode, inits_path=inits["laptop"])
+    _, info = env.reset(seed=0, options={"instance": instance, "placement_seed": seed})
+    world = env.unwrapped.world
+    assert (info["instance"], info["placement_seed"], info["init_row"]) == (instance, seed, row)
+    np.testing.assert_allclose(world.robot.joint_positions(), art.load(f"{mode}_qpos")[row],
+                               atol=1e-9)
+    np.testing.assert_allclose(world.object_pose()[0], art.load("object_xyz")[row], atol=1e-6)
+    palm, planned = world.hand_frames(), art.load("palm_pose")[row]
+    np.testing.assert_allclose(palm.palm_pos, planned[:3, 3], atol=3e-3)
+    if mode != "mgp":  # mgp keeps the home orientation, palm down
+        np.testing.assert_allclose(palm.palm_rot, planned[:3, :3], atol=2e-2)
+    # Without a placement seed, a planned row of the configured instances is drawn.
+    _, info = env.reset(seed=1)
+    assert art.load("valid")[info["init_row"]] and info["instance"] in (0, 1)
+    env.close()
+
+
+def test_an_artifact_planned_for_another_placement_is_refused(inits):
+    env = make("laptop", instances=(0, 1), init_mode="grasp", inits_path=inits["laptop"],
+               workspace="big")
+    with pytest.raises(ConfigError, match="another workspace or object set"):
+        env.reset(seed=0)
+    env.close()
+
+
+@pytest.mark.parametrize("how", ["runaway object", "nan joint"])
+def test_a_blown_up_simulation_truncates_with_a_flag_and_the_next_reset_recovers(how):
+    env = make("bucket")
+    obs, _ = env.reset(seed=0)
+    world = env.unwrapped.world
+    if how == "runaway object":
+        p.resetBaseVelocity(world.object_id, [1e3, 0, 0], [0, 0, 0], physicsClientId=world.client)
+    else:
+        p.resetJointState(world.robot.body_id, int(world.robot.joint_indices[3]), float("nan"),
+                          physicsClientId=world.client)
+    for _ in range(2):  # and it stays truncated until the next reset
+        obs_blown, reward, terminated, truncated, info = env.step(np.zeros(22, np.float32))
+        assert truncated and not terminated and info["sim_unstable"] and reward == 0.0
+        assert all(np.isfinite(v).all() for v in obs_blown.values())
+        np.testing.assert_array_equal(obs_blown["state"], obs["state"])
+    _, info = env.reset(seed=1)
+    assert not info["sim_unstable"]
+    obs, reward, _, truncated, info = env.step(np.zeros(22, np.float32))
+    assert not truncated and not info["sim_unstable"] and np.isfinite(obs["state"]).all()
+    env.close()
+
+
+def test_package_import_registers_the_ids():
+    assert stages.sim.tasks.LaptopEnv.env_id == "dex/Laptop-v0"
+
+
+@pytest.mark.parametrize(("axis", "angular"), [(0, False), (2, False), (2, True)])
+def test_a_palm_twist_moves_the_palm_that_way(axis, angular):
+    from scipy.spatial.transform import Rotation
+
+    from stages.sim.tasks.control import hand_action
+
+    env = make("faucet")
+    env.reset(seed=0)
+    world = env.unwrapped.world
+    robot = world.robot
+    action = np.zeros(22, np.float32)
+    action[6:] = hand_action(robot.joint_positions()[6:], robot.lower[6:], robot.upper[6:])
+    speed = 0.2 if not angular else 0.5  # m/s or rad/s: action * 1 m/s (1 rad/s)
+    action[axis + (3 if angular else 0)] = speed
+    start = world.hand_frames()
+    steps = 15
+    for _ in range(steps):
+        env.step(action)
+    end = world.hand_frames()
+    if angular:
+        moved = Rotation.from_matrix(end.palm_rot @ start.palm_rot.T).as_rotvec()
+    else:
+        moved = end.palm_pos - start.palm_pos
+    commanded = np.eye(3)[axis] * speed * steps * 0.02
+    # The direction is the commanded one; position motors lag, so the size is somewhat less.
+    assert moved @ commanded / (np.linalg.norm(moved) * np.linalg.norm(commanded)) > 0.97
+    assert 0.6 < np.linalg.norm(moved) / np.linalg.norm(commanded) < 1.1
+    env.close()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_the_fixed_start_keeps_the_robot_off_the_object(task):
+    env = make(task, instances=(0, 1, 2))
+    for seed in range(4):
+        _, info = env.reset(seed=seed)
+        assert info["arm_collisions"] == 0 and info["finger_groups"] == 0
+        assert not info["palm_contact"]
+    env.close()
