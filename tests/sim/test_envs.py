@@ -303,3 +303,14 @@ def test_the_fixed_start_keeps_the_robot_off_the_object(task):
         assert info["arm_collisions"] == 0 and info["finger_groups"] == 0
         assert not info["palm_contact"]
     env.close()
+
+
+def test_import_stages_registers_the_envs_lazily():
+    import subprocess
+    import sys
+
+    code = ("import sys, stages, gymnasium; assert 'stages.sim.tasks.envs' not in sys.modules; "
+            "env = gymnasium.make('dex/Bucket-v0'); obs, _ = env.reset(seed=0); "
+            "print(obs['points'].shape, obs['state'].shape)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["(608,", "3)", "(32,)"]
