@@ -11,15 +11,20 @@ import typer
 
 from stages import (
     build_hand_table,
+    capture_scene,
+    gen_data,
     inspect,
     map_grasps,
     objects,
+    pretrain,
     propose_grasps,
     run,
+    segment,
     show_grasps,
     show_object,
     show_scene,
     solve_ik,
+    train_seg,
 )
 from stages.core.errors import DexError
 from stages.core.progress import setup_logging
@@ -66,6 +71,11 @@ _register("inspect", inspect)
 _register("objects", objects)
 _register("show-object", show_object)
 _register("show-scene", show_scene)
+_register("gen-data", gen_data)
+_register("train-seg", train_seg)
+_register("pretrain", pretrain)
+_register("capture-scene", capture_scene)
+_register("segment", segment)
 _register("propose-grasps", propose_grasps)
 _register("build-hand-table", build_hand_table)
 _register("map-grasps", map_grasps)
