@@ -56,6 +56,7 @@ TOP_LEVEL_FIELDS = ("pipeline", "params", "profiles", "stages")
 PIPELINE_FIELDS = ("default_profile", "lock")
 STAGE_FIELDS = ("cmd", "deps", "params", "outs", "desc", "foreach", "matrix")
 _VAR = re.compile(r"\$\{([^}]*)\}")
+_MAX_NESTING = 8
 
 
 @dataclass
@@ -127,10 +128,15 @@ def interpolate(value: Any, ctx: dict[str, Any], where: str) -> Any:
         return [interpolate(v, ctx, where) for v in value]
     if not isinstance(value, str):
         return value
-    whole = _VAR.fullmatch(value.strip())
-    if whole:
-        return _lookup(ctx, whole.group(1).strip(), where)
-    return _VAR.sub(lambda m: _fmt(_lookup(ctx, m.group(1).strip(), where)), value)
+    for _ in range(_MAX_NESTING):  # a param's value may itself refer to ${item} or other params
+        whole = _VAR.fullmatch(value.strip())
+        if whole:
+            value = _lookup(ctx, whole.group(1).strip(), where)
+        else:
+            value = _VAR.sub(lambda m: _fmt(_lookup(ctx, m.group(1).strip(), where)), value)
+        if not isinstance(value, str) or not _VAR.search(value):
+            return value
+    raise PipelineError(f"{where}: variables nest more than {_MAX_NESTING} deep (a cycle?)")
 
 
 def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

@@ -191,3 +191,19 @@ def test_matrix_fan_out(tmp_path):
     pipe = load_pipeline(tmp_path / "pipeline.toml")
     assert list(pipe.stages) == ["t@laptop-0", "t@laptop-1", "t@faucet-0", "t@faucet-1"]
     assert pipe.stages["t@faucet-1"].cmd == "echo faucet 1"
+
+
+def test_params_may_refer_to_the_item_and_cycles_are_caught(tmp_path):
+    (tmp_path / "pipeline.toml").write_text(
+        "[params]\ntasks=['laptop']\nflags='--model out/${item}/seg.zarr'\n"
+        "[profiles.quick]\nflags='--oracle-seg'\n"
+        "[stages.s]\nforeach='${params.tasks}'\ncmd='dex segment x ${params.flags}'\nouts=['o/${item}']\n"
+    )
+    assert load_pipeline(tmp_path / "pipeline.toml").stages["s@laptop"].cmd == (
+        "dex segment x --model out/laptop/seg.zarr")
+    assert load_pipeline(tmp_path / "pipeline.toml", "quick").stages["s@laptop"].cmd == (
+        "dex segment x --oracle-seg")
+    (tmp_path / "pipeline.toml").write_text("[params]\na='${params.b}'\nb='x${params.a}'\n"
+                                            "[stages.s]\ncmd='${params.a}'\n")
+    with pytest.raises(PipelineError, match="nest more than"):
+        load_pipeline(tmp_path / "pipeline.toml")
