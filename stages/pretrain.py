@@ -6,11 +6,14 @@ Example:
 
 A segmentation net whose per-point backbone is exactly the PPO feature extractor's point branch
 (DexArt's smallpn: Linear(3, 64) -> GELU -> Linear(64, 256), max-pooled, on robot-frame points)
-learns to tell the functional part, the object body, the arm and the hand apart (DexArt's
-pretraining: 100 epochs, lr 1e-3, batch 32). Reports the per-class and mean IoU on `--val`
-(TEST instances), keeps the epoch with the best mean IoU and stops early after `--patience`
-epochs without improvement. Writes a `dex.model` artifact; `stages.nets.extractors`
-loads its backbone into the policy (`PointCloudStateExtractor(..., backbone=OUT)`).
+learns to tell the functional part, the object body, the arm and the hand apart; a per-point
+head classifies each point from its feature and the pooled one. DexArt trains 100 epochs at lr
+1e-3, batch 32; on this CPU 30 epochs from lr 3e-3 with a cosine decay, the loss weighted
+towards the small parts (a faucet handle is 4 % of a cloud) and points in decimetres reach more
+within a 20-minute run. Reports the per-class and mean IoU on `--val` (TEST instances) and
+keeps the epoch with the best mean IoU. Writes a `dex.model` artifact;
+`stages.nets.extractors` loads its backbone into the policy
+(`PointCloudStateExtractor(..., backbone=OUT)`, the decimetre scale folded into its first layer).
 """
 
 from __future__ import annotations
@@ -33,9 +36,11 @@ class PretrainConfig:
     val: Path  # dex.pretrain_data validation set, of the test split
     out: Path  # dex.model to write
     arch: str = "smallpn"  # the PPO extractor's point branch
-    epochs: int = 100  # most epochs
+    epochs: int = 30  # epochs (the cosine schedule spans them)
     batch_size: int = 32  # clouds per step
-    lr: float = 1e-3  # Adam learning rate
+    lr: float = 3e-3  # Adam learning rate at the start
+    lr_schedule: str = "cosine"  # constant or cosine
+    balance_classes: bool = True  # weigh the loss by 1 / sqrt(class share)
     patience: int = 10  # epochs without a better validation mean IoU before stopping
     time_limit_min: float = 0.0  # stop after the epoch that passes this; 0: no limit
     threads: int = 2  # torch threads
@@ -56,6 +61,7 @@ class PretrainConfig:
         return TrainSettings(
             epochs=self.epochs, batch_size=self.batch_size, lr=self.lr, patience=self.patience,
             seed=self.seed, threads=self.threads, time_limit_s=self.time_limit_min * 60.0,
+            balance_classes=self.balance_classes, lr_schedule=self.lr_schedule,
         )
 
 
@@ -82,9 +88,11 @@ def cli(
     val: Annotated[Path, typer.Option(help="dex.pretrain_data of the test split.")],
     out: Annotated[Path, typer.Option(help="dex.model artifact to write.")],
     arch: Annotated[str, typer.Option(help="Architecture preset: smallpn (the PPO branch) or pointnet.")] = "smallpn",
-    epochs: Annotated[int, typer.Option(help="Most epochs.")] = 100,
+    epochs: Annotated[int, typer.Option(help="Epochs (the cosine schedule spans them).")] = 30,
     batch_size: Annotated[int, typer.Option(help="Clouds per step.")] = 32,
-    lr: Annotated[float, typer.Option(help="Adam learning rate.")] = 1e-3,
+    lr: Annotated[float, typer.Option(help="Adam learning rate at the start.")] = 3e-3,
+    lr_schedule: Annotated[str, typer.Option(help="constant or cosine.")] = "cosine",
+    balance_classes: Annotated[bool, typer.Option(help="Weigh the loss by 1/sqrt(class share).")] = True,
     patience: Annotated[int, typer.Option(help="Epochs without improvement before stopping.")] = 10,
     time_limit_min: Annotated[float, typer.Option(help="Stop after this many minutes (0: none).")] = 0.0,
     threads: Annotated[int, typer.Option(help="Torch threads.")] = 2,
@@ -92,5 +100,9 @@ def cli(
     resume: Annotated[bool, typer.Option("--resume", help="Continue from the checkpoint.")] = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing model.")] = False,
 ) -> None:
-    run(PretrainConfig(data, val, out, arch, epochs, batch_size, lr, patience, time_limit_min,
-                       threads, seed, resume, overwrite))
+    run(PretrainConfig(
+        data=data, val=val, out=out, arch=arch, epochs=epochs,
+        batch_size=batch_size, lr=lr, lr_schedule=lr_schedule, balance_classes=balance_classes,
+        patience=patience, time_limit_min=time_limit_min, threads=threads, seed=seed,
+        resume=resume, overwrite=overwrite,
+    ))

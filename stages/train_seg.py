@@ -37,6 +37,7 @@ class TrainSegConfig:
     epochs: int = 100  # most epochs
     batch_size: int = 32  # clouds per step
     lr: float = 1e-3  # Adam learning rate
+    lr_schedule: str = "constant"  # constant or cosine (over --epochs)
     patience: int = 10  # epochs without a better validation IoU before stopping
     train_points: int = 1024  # points per training cloud (random subset each epoch); 0: all
     augment_scale: float = 0.15  # per-axis scale factors in 1 +- this, per cloud and epoch
@@ -59,7 +60,7 @@ class TrainSegConfig:
             epochs=self.epochs, batch_size=self.batch_size, lr=self.lr, patience=self.patience,
             train_points=self.train_points, seed=self.seed, threads=self.threads,
             time_limit_s=self.time_limit_min * 60.0, augment_scale=self.augment_scale,
-            augment_yaw_deg=self.augment_yaw_deg,
+            augment_yaw_deg=self.augment_yaw_deg, lr_schedule=self.lr_schedule,
         )
 
 
@@ -88,6 +89,7 @@ def cli(
     epochs: Annotated[int, typer.Option(help="Most epochs.")] = 100,
     batch_size: Annotated[int, typer.Option(help="Clouds per step.")] = 32,
     lr: Annotated[float, typer.Option(help="Adam learning rate.")] = 1e-3,
+    lr_schedule: Annotated[str, typer.Option(help="constant or cosine (over --epochs).")] = "constant",
     patience: Annotated[int, typer.Option(help="Epochs without improvement before stopping.")] = 10,
     train_points: Annotated[int, typer.Option(help="Points per training cloud (0: all).")] = 1024,
     augment_scale: Annotated[float, typer.Option(help="Scale augmentation: factors in 1 +- this.")] = 0.15,
@@ -98,6 +100,10 @@ def cli(
     resume: Annotated[bool, typer.Option("--resume", help="Continue from the checkpoint.")] = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing model.")] = False,
 ) -> None:
-    run(TrainSegConfig(data, val, out, arch, epochs, batch_size, lr, patience, train_points,
-                       augment_scale, augment_yaw_deg, time_limit_min, threads, seed, resume,
-                       overwrite))
+    run(TrainSegConfig(
+        data=data, val=val, out=out, arch=arch, epochs=epochs,
+        batch_size=batch_size, lr=lr, lr_schedule=lr_schedule, patience=patience,
+        train_points=train_points, augment_scale=augment_scale, augment_yaw_deg=augment_yaw_deg,
+        time_limit_min=time_limit_min, threads=threads, seed=seed, resume=resume,
+        overwrite=overwrite,
+    ))

@@ -32,7 +32,7 @@ from torch import nn
 
 from stages.core.errors import ConfigError
 from stages.nets.artifact import load_state, read_model_artifact
-from stages.nets.pointnet import SmallPointNet
+from stages.nets.pointnet import SegNetConfig, SmallPointNet, backbone_state
 
 POINT_KEYS: tuple[str, ...] = ("points", "imagined")
 STATE_KEYS: tuple[str, ...] = ("state", "goal")
@@ -42,21 +42,21 @@ BACKBONE_PREFIX = "backbone."
 def load_point_backbone(branch: SmallPointNet, path: str | os.PathLike[str]) -> None:
     """Load a ``dex pretrain`` model's backbone weights into ``branch``.
 
+    The model's input scale is folded into the first layer, so ``branch`` takes robot-frame
+    metres and gives what the pretrained backbone gave on its scaled input.
+
     Raises:
-        ConfigError: the model's backbone has other widths than ``branch``.
+        ConfigError: the model's backbone has other widths than ``branch``, or centres clouds.
     """
     art = read_model_artifact(path, kind="pretrain")
-    arch = art.meta["arch"]
-    widths, want = tuple(arch["backbone"]), branch.mlp.dims[1:]
-    if widths != want:
-        raise ConfigError(f"{path} has a point backbone of widths {widths}; the extractor's is "
-                          f"{want}; pretrain with the extractor's architecture (--arch smallpn)")
-    if arch["center"] or arch.get("input_scale", 1.0) != 1.0:
-        raise ConfigError(f"{path} was trained on centred or rescaled points; the extractor sees "
-                          "robot-frame metres: pretrain with --arch smallpn")
-    state = load_state(art)
-    branch.mlp.load_state_dict({k[len(BACKBONE_PREFIX):]: v for k, v in state.items()
-                                if k.startswith(BACKBONE_PREFIX)})
+    cfg = SegNetConfig.from_meta(art.meta["arch"])
+    want = branch.mlp.dims[1:]
+    if cfg.backbone != want:
+        raise ConfigError(f"{path} has a point backbone of widths {cfg.backbone}; the extractor's "
+                          f"is {want}; pretrain with the extractor's architecture (--arch smallpn)")
+    state = {k[len(BACKBONE_PREFIX):]: v for k, v in load_state(art).items()
+             if k.startswith(BACKBONE_PREFIX)}
+    branch.mlp.load_state_dict(backbone_state(state, cfg))
 
 
 class PointCloudStateExtractor(BaseFeaturesExtractor):

@@ -122,7 +122,8 @@ class SegNetConfig:
             off for smallpn, which sees robot-frame points as the PPO extractor does.
         input_scale: multiply the (centred) points by this first; objects span about 0.1 to
             0.5 m, and unit-sized inputs train much faster from the default initialisation.
-            1 for smallpn (the PPO extractor sees metres).
+            A linear factor, so :meth:`PointNetSeg.point_branch` folds it into the first
+            layer's weights and the PPO extractor still sees metres.
     """
 
     name: str
@@ -149,11 +150,13 @@ class SegNetConfig:
 
 # `pointnet` is PointNet's segmentation layout narrowed for a shared 2-core CPU (PointNet: 64-64
 # local, 64-128-1024 global, 512-256-128 head; this one trains about 8x faster per cloud);
-# `smallpn` is DexArt's point branch with a segmentation head.
+# `smallpn` is DexArt's point branch with a segmentation head. Both see decimetres: the
+# smallpn backbone's first layer takes the factor in when it moves into the PPO extractor.
 PRESETS: dict[str, SegNetConfig] = {
     "pointnet": SegNetConfig("pointnet", 2, (32, 64), (128, 256), (128, 64), center=True,
                              input_scale=10.0),
-    "smallpn": SegNetConfig("smallpn", 4, (64, 256), (), (256, 128), center=False),
+    "smallpn": SegNetConfig("smallpn", 4, (64, 256), (), (256, 256, 128), center=False,
+                            input_scale=10.0),
 }
 
 
@@ -197,10 +200,25 @@ class PointNetSeg(nn.Module):
         return self.head(F.gelu(h))
 
     def point_branch(self, gather_max: bool = True) -> SmallPointNet:
-        """A :class:`SmallPointNet` holding a copy of this net's backbone (and its weights)."""
+        """A :class:`SmallPointNet` with this net's backbone weights, on unscaled points.
+
+        ``branch(x) == backbone(x * input_scale).max(1)``: the input scale goes into the first
+        layer's weights. Only for uncentred nets (centring is not a per-point linear map).
+        """
         branch = SmallPointNet(self.cfg.backbone, gather_max=gather_max)
-        branch.mlp.load_state_dict(self.backbone.state_dict())
+        branch.mlp.load_state_dict(backbone_state(self.backbone.state_dict(), self.cfg))
         return branch
+
+
+def backbone_state(state: dict[str, torch.Tensor], cfg: SegNetConfig) -> dict[str, torch.Tensor]:
+    """A backbone state dict (``net.0.weight`` ...) for unscaled input: ``input_scale`` folded
+    into the first layer."""
+    if cfg.center:
+        raise ConfigError(f"architecture {cfg.name!r} centres its clouds; its backbone does not "
+                          "work on raw points (pretrain with --arch smallpn)")
+    out = {k: v.clone() for k, v in state.items()}
+    out["net.0.weight"] = out["net.0.weight"] * cfg.input_scale
+    return out
 
 
 @torch.no_grad()

@@ -45,6 +45,7 @@ from stages.nets.pointnet import PointNetSeg, preset
 log = logging.getLogger(__name__)
 
 EVAL_BATCH = 32
+LR_SCHEDULES = ("constant", "cosine")
 
 
 @dataclass(frozen=True)
@@ -81,6 +82,10 @@ class TrainSettings:
     # proportions) and a turn about the vertical uniform in +- augment_yaw_deg.
     augment_scale: float = 0.0
     augment_yaw_deg: float = 0.0
+    # Weigh each class's loss by 1 / sqrt(its share of the training points), normalised to a
+    # mean of 1: small parts (a faucet handle is 4 % of an RL cloud) count for more.
+    balance_classes: bool = False
+    lr_schedule: str = "constant"  # or "cosine": lr * (1 + cos(pi * epoch / epochs)) / 2
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.patience < 1 or self.threads < 1:
@@ -89,6 +94,9 @@ class TrainSettings:
             raise ConfigError(f"--lr must be positive, got {self.lr}")
         if self.train_points < 0 or self.time_limit_s < 0:
             raise ConfigError("--train-points and --time-limit-min cannot be negative")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ConfigError(f"unknown --lr-schedule {self.lr_schedule!r}; expected one of "
+                              f"{', '.join(LR_SCHEDULES)}")
         if not 0.0 <= self.augment_scale < 1.0 or not 0.0 <= self.augment_yaw_deg <= 180.0:
             raise ConfigError("--augment-scale must be in [0, 1) and --augment-yaw-deg in [0, 180]")
 
@@ -143,6 +151,15 @@ def evaluate(net: PointNetSeg, data: PointSet, batch_size: int = EVAL_BATCH) -> 
     return iou_per_class(conf)
 
 
+def class_weights(data: PointSet, n_classes: int) -> torch.Tensor:
+    """Loss weights 1 / sqrt(share) per class, mean 1 over the classes present (absent: 0)."""
+    labels = data.labels.reshape(-1)
+    counts = torch.bincount(labels[labels != IGNORE_LABEL], minlength=n_classes)[:n_classes].double()
+    share = counts / counts.sum()
+    weight = torch.where(share > 0, share.clamp_min(1e-12).rsqrt(), torch.zeros_like(share))
+    return (weight / weight[share > 0].mean()).float()
+
+
 def set_threads(threads: int) -> int:
     """Use ``threads`` torch threads (at most the machine's cores); return the number set."""
     threads = max(1, min(threads, os.cpu_count() or 1))
@@ -152,8 +169,8 @@ def set_threads(threads: int) -> int:
 
 def _fingerprint(net: PointNetSeg, train: PointSet, val: PointSet, settings: TrainSettings) -> str:
     """What a checkpoint must match to be resumed: architecture, data and the settings that
-    shape the epochs already run (not the epoch budget, patience, threads or time limit)."""
-    budget = ("epochs", "patience", "threads", "time_limit_s")
+    shape the epochs already run (not patience, threads or the time limit)."""
+    budget = ("patience", "threads", "time_limit_s")
     keep = {k: v for k, v in asdict(settings).items() if k not in budget}
     text = canonical_json([asdict(net.cfg), train.content_hash, val.content_hash, keep])
     return hashlib.sha256(text.encode()).hexdigest()
@@ -176,6 +193,13 @@ def _augment(points: torch.Tensor, settings: TrainSettings, rng: np.random.Gener
     transform = torch.from_numpy((scale[:, :, None] * rot).astype(np.float32))  # scale after turn
     centre = points.mean(dim=1, keepdim=True)
     return (points - centre) @ transform.transpose(1, 2) + centre
+
+
+def epoch_lr(settings: TrainSettings, epoch: int) -> float:
+    """The learning rate of 0-based ``epoch``."""
+    if settings.lr_schedule == "cosine":
+        return settings.lr * 0.5 * (1.0 + math.cos(math.pi * epoch / settings.epochs))
+    return settings.lr
 
 
 def minibatches(train: PointSet, settings: TrainSettings, epoch: int):
@@ -225,6 +249,7 @@ def fit(
         if isinstance(module, torch.nn.Linear):
             module.reset_parameters()
     opt = torch.optim.Adam(net.parameters(), lr=settings.lr)
+    weight = class_weights(train, net.cfg.n_classes) if settings.balance_classes else None
     history: dict[str, list[Any]] = {"train_loss": [], "val_iou": [], "epoch_seconds": []}
     best_state = {k: v.clone() for k, v in net.state_dict().items()}
     best_score, best_epoch, stale, start = -math.inf, 0, 0, 0
@@ -245,11 +270,13 @@ def fit(
     net.train()
     for epoch in progress(range(start, settings.epochs), total=settings.epochs - start, desc=desc):
         t0 = time.perf_counter()
+        for group in opt.param_groups:
+            group["lr"] = epoch_lr(settings, epoch)
         losses = []
         for points, labels in minibatches(train, settings, epoch):
             logits = net(points)
             loss = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), labels.reshape(-1),
-                                   ignore_index=IGNORE_LABEL)
+                                   weight=weight, ignore_index=IGNORE_LABEL)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

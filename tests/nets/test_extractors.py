@@ -57,7 +57,9 @@ def test_pretrained_backbone_loads_into_the_extractor(tmp_path):
     obs = _obs()
     cloud = torch.cat([obs["points"], obs["imagined"]], dim=1)
     with torch.no_grad():
-        torch.testing.assert_close(ex(obs)[:, :256], net.backbone(cloud).max(1).values)
+        # The model saw decimetres; the extractor sees metres (the scale is in its first layer).
+        expected = net.backbone(cloud * net.cfg.input_scale).max(1).values
+        torch.testing.assert_close(ex(obs)[:, :256], expected, atol=1e-5, rtol=1e-5)
         torch.testing.assert_close(ex.point_net(cloud), net.point_branch()(cloud))
     loaded, _ = read_model(path)
     for name, value in net.state_dict().items():

@@ -83,12 +83,16 @@ def test_centring_makes_the_net_translation_invariant():
         torch.testing.assert_close(net(x), net(x + torch.tensor([0.3, -0.2, 0.1])), atol=1e-4, rtol=1e-4)
 
 
-def test_point_branch_is_the_backbone():
+def test_point_branch_is_the_backbone_on_unscaled_points():
     net = PointNetSeg(preset("smallpn", 4))
+    assert net.cfg.input_scale != 1.0
     branch = net.point_branch()
     x = torch.randn(2, 77, 3)
     with torch.no_grad():
-        torch.testing.assert_close(branch(x), net.backbone(x).max(1).values)
+        torch.testing.assert_close(branch(x), net.backbone(x * net.cfg.input_scale).max(1).values,
+                                   atol=1e-5, rtol=1e-5)
+    with pytest.raises(ConfigError, match="centres"):
+        PointNetSeg(preset("pointnet", 2)).point_branch()
 
 
 def test_predict_points_labels_every_point_in_chunks():

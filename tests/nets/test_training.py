@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -11,7 +13,9 @@ from stages.nets.pointnet import PointNetSeg, SegNetConfig
 from stages.nets.training import (
     PointSet,
     TrainSettings,
+    class_weights,
     confusion,
+    epoch_lr,
     evaluate,
     fit,
     iou_per_class,
@@ -67,14 +71,16 @@ def test_early_stop_and_time_limit():
 
 def test_resume_continues_exactly(tmp_path):
     train, val = easy_set(16, 0), easy_set(4, 1)
-    settings = TrainSettings(epochs=4, batch_size=4, train_points=32, threads=1, patience=9)
+    settings = TrainSettings(epochs=4, batch_size=4, train_points=32, threads=1, patience=9,
+                             lr_schedule="cosine", augment_scale=0.1, augment_yaw_deg=20.0)
     whole = fit(PointNetSeg(TINY), train, val, settings)
     ckpt = tmp_path / "run.ckpt"
-    fit(PointNetSeg(TINY), train, val, TrainSettings(**{**settings.__dict__, "epochs": 2}), checkpoint=ckpt)
+    cut = fit(PointNetSeg(TINY), train, val, replace(settings, time_limit_s=1e-6), checkpoint=ckpt)
+    assert cut.epochs_run == 1 and ckpt.exists()
     with pytest.raises(ConfigError, match="another run"):
-        fit(PointNetSeg(TINY), train, easy_set(4, 2), TrainSettings(**{**settings.__dict__, "epochs": 2}),
-            checkpoint=ckpt, resume=True)
-    # The fingerprint ignores the epoch budget, so the 2-epoch run's checkpoint resumes to 4.
+        fit(PointNetSeg(TINY), train, easy_set(4, 2), settings, checkpoint=ckpt, resume=True)
+    with pytest.raises(ConfigError, match="another run"):
+        fit(PointNetSeg(TINY), train, val, replace(settings, epochs=5), checkpoint=ckpt, resume=True)
     resumed = fit(PointNetSeg(TINY), train, val, settings, checkpoint=ckpt, resume=True)
     assert resumed.epochs_run == 4
     np.testing.assert_allclose(resumed.history["train_loss"], whole.history["train_loss"], rtol=1e-6)
@@ -82,8 +88,19 @@ def test_resume_continues_exactly(tmp_path):
         torch.testing.assert_close(resumed.state[k], v)
 
 
+def test_schedule_and_class_weights():
+    cosine = TrainSettings(epochs=4, lr=1.0, lr_schedule="cosine")
+    assert [epoch_lr(cosine, e) for e in range(4)] == pytest.approx([1.0, 0.8536, 0.5, 0.1464], abs=1e-4)
+    assert epoch_lr(TrainSettings(lr=0.1), 7) == 0.1
+    data = PointSet.from_arrays(np.zeros((1, 5, 3)), np.array([[0, 0, 0, 1, -1]]))
+    w = class_weights(data, 3)
+    assert w[2] == 0 and w[1] / w[0] == pytest.approx(np.sqrt(3)) and w[:2].mean() == pytest.approx(1.0)
+
+
 def test_settings_errors():
     with pytest.raises(ConfigError, match="--epochs"):
         TrainSettings(epochs=0)
     with pytest.raises(ConfigError, match="--lr"):
         TrainSettings(lr=0.0)
+    with pytest.raises(ConfigError, match="expected one of constant, cosine"):
+        TrainSettings(lr_schedule="step")

@@ -51,7 +51,8 @@ def test_pretrain_learns_and_loads_into_the_extractor(data, tmp_path):
     clouds = torch.from_numpy(v.load("points")[:4])
     obs = {"points": clouds, "state": torch.zeros(4, 32)}
     with torch.no_grad():
-        torch.testing.assert_close(ex(obs)[:, :256], net.backbone(clouds).max(dim=1).values)
+        expected = net.backbone(clouds * net.cfg.input_scale).max(dim=1).values
+        torch.testing.assert_close(ex(obs)[:, :256], expected, atol=1e-5, rtol=1e-5)
         fresh = PointCloudStateExtractor(space)(obs)[:, :256]
     assert not torch.allclose(fresh, ex(obs)[:, :256])
 
