@@ -16,6 +16,7 @@ from stages import (
     inspect,
     map_grasps,
     objects,
+    plan_inits,
     pretrain,
     propose_grasps,
     run,
@@ -80,4 +81,5 @@ _register("propose-grasps", propose_grasps)
 _register("build-hand-table", build_hand_table)
 _register("map-grasps", map_grasps)
 _register("solve-ik", solve_ik)
+_register("plan-inits", plan_inits)
 _register("show-grasps", show_grasps)

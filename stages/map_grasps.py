@@ -27,13 +27,16 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import typer
 
 from stages.core.errors import ConfigError, OutputExistsError
 from stages.grasping.hand_map import DEFAULT_TABLE_PATH
+
+if TYPE_CHECKING:
+    from stages.grasping.prior import MapSettings
 
 
 @dataclass
@@ -59,6 +62,13 @@ class MapGraspsConfig:
         if self.out.exists() and not self.overwrite:
             raise OutputExistsError(f"{self.out} exists; pass --overwrite to replace it")
 
+    def settings(self) -> MapSettings:
+        from stages.grasping.hand_map import SelectionConfig
+        from stages.grasping.prior import MapSettings
+
+        return MapSettings(self.width_clearance_m, self.pregrasp_opening_m, self.pregrasp_backoff_m,
+                           SelectionConfig(self.margin_m, self.voxel_m, self.table_clearance_m))
+
 
 def _table_top_z(cfg: MapGraspsConfig, task: str | None) -> float:
     from stages.sim.cameras import table_top_z
@@ -78,14 +88,8 @@ def run(cfg: MapGraspsConfig) -> Path:
     from stages.core.artifacts import ArtifactWriter, read_artifact
     from stages.grasping.collision import HandModel
     from stages.grasping.grasp_array import read_grasps
-    from stages.grasping.hand_map import (
-        HandTable,
-        HandType,
-        RejectReason,
-        SelectionConfig,
-        map_to_hand_types,
-        select_grasps,
-    )
+    from stages.grasping.hand_map import HandTable, HandType, RejectReason
+    from stages.grasping.prior import map_scene
 
     torch.set_num_threads(1)  # small batched FK: threads cost more than they give
     scenes = read_artifact(cfg.scene, "dex.scenes")
@@ -98,7 +102,7 @@ def run(cfg: MapGraspsConfig) -> Path:
     table_z = _table_top_z(cfg, scenes.meta.get("task"))
     table = HandTable.read(cfg.table)
     model = HandModel()
-    selection_cfg = SelectionConfig(cfg.margin_m, cfg.voxel_m, cfg.table_clearance_m)
+    settings = cfg.settings()
     n_types = len(HandType)
     n_scenes = len(points)
     width = n_types * max(1, max(len(g) for g in grasp_sets))
@@ -115,10 +119,8 @@ def run(cfg: MapGraspsConfig) -> Path:
     seconds = np.zeros(n_scenes)
     for i, grasps in enumerate(grasp_sets):
         start = time.perf_counter()
-        candidates = map_to_hand_types(grasps, table, cfg.width_clearance_m,
-                                       cfg.pregrasp_opening_m, cfg.pregrasp_backoff_m)
-        verdict = select_grasps(candidates, points[i][valid[i]], camera_pose[i, :3, 3], table_z,
-                                model, selection_cfg)
+        candidates, verdict = map_scene(grasps, points[i][valid[i]], camera_pose[i, :3, 3],
+                                        table_z, table, model, settings)
         seconds[i] = time.perf_counter() - start
         k = len(candidates)
         count[i], chosen[i] = k, verdict.chosen

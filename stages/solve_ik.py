@@ -55,7 +55,8 @@ def run(cfg: SolveIKConfig) -> Path:
     import torch
 
     from stages.core.artifacts import ArtifactWriter, read_artifact
-    from stages.grasping.ik import ArmIK, solve_first_reachable
+    from stages.grasping.ik import ArmIK
+    from stages.grasping.prior import solve_scene
 
     torch.set_num_threads(1)  # small batched solves: threads cost more than they give
     art = read_artifact(cfg.dexgrasps, "dex.dexgrasps")
@@ -73,9 +74,8 @@ def run(cfg: SolveIKConfig) -> Path:
     tried = np.zeros(n_scenes, np.int32)
     for i in range(n_scenes):
         start = time.perf_counter()
-        kept = np.flatnonzero(reject_reason[i] == 0)
-        order = kept[np.argsort(camera_distance[i, kept], kind="stable")]
-        result = solve_first_reachable(ik, palm_pose[i], pregrasp_palm_pose[i], order, cfg.batch)
+        result = solve_scene(ik, palm_pose[i], pregrasp_palm_pose[i], reject_reason[i],
+                             camera_distance[i], cfg.batch)
         seconds[i], tried[i] = time.perf_counter() - start, result.tried
         if result.candidate < 0:
             continue

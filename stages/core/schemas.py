@@ -45,15 +45,17 @@ SCENES = register_schema(
 INITS = register_schema(
     Schema(
         name="dex.inits",
-        version=1,
+        version=2,
         producer="dex plan-inits --task TASK --out OUT.zarr",
         arrays={
+            "placement": ArraySpec(("init",), "int64"),  # index k of the planned placement
             "instance": ArraySpec(("init",), "int32"),
             "seed": ArraySpec(("init",), "int32"),  # placement seed: the env re-places the object
             "object_xyz": ArraySpec(("init", "xyz"), "float64"),  # robot base frame
             "object_yaw": ArraySpec(("init",), "float64"),
             "palm_pose": ArraySpec(("init", "row", "col"), "float64"),  # palm_center, robot base frame
             "grasp_qpos": ArraySpec(("init", "joint"), "float64"),  # 22: arm from IK + hand B
+            "pregrasp_qpos": ArraySpec(("init", "joint"), "float64"),  # backed off, hand opened
             "mgp_qpos": ArraySpec(("init", "joint"), "float64"),  # palm position only, open hand
             "mgpr_qpos": ArraySpec(("init", "joint"), "float64"),  # position + rotation, open hand
             "hand_type": ArraySpec(("init",), "int8"),

@@ -19,9 +19,10 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from stages.core.errors import ConfigError
 from stages.core.progress import progress
 from stages.datasets.samples import DataSpec, make_sample
 from stages.datasets.views import SceneView
+
+J = TypeVar("J")
+R = TypeVar("R")
 
 MAX_CHUNK = 64  # samples per job: small enough for a smooth progress bar
 
@@ -115,28 +119,39 @@ def _worker_env() -> Iterator[None]:
                 os.environ[k] = v
 
 
-def _results(jobs: list[tuple[DataSpec, list[int]]], workers: int) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
+def run_jobs(fn: Callable[[J], R], jobs: Sequence[J], workers: int,
+             close: Callable[[], None] | None = None) -> Iterator[R]:
+    """``fn(job)`` for every job, in this process (``workers`` 1) or in a pool of spawned
+    worker processes with one BLAS thread each; results in completion order.
+
+    ``fn`` must be a module-level function (it is pickled by name). ``close`` runs in this
+    process when it did the work (workers keep their state until they exit).
+    """
     if not jobs:
         return
     if workers == 1:
         try:
             for job in jobs:
-                indices, samples = _draw_chunk(job)
-                yield from zip(indices, samples, strict=True)
+                yield fn(job)
         finally:
-            close_view()
+            if close is not None:
+                close()
         return
     # spawn, not fork: the parent may hold torch threads and pybullet clients.
     ctx = multiprocessing.get_context("spawn")
     with _worker_env():
         pool = ctx.Pool(min(workers, len(jobs)))
     try:
-        for indices, samples in pool.imap_unordered(_draw_chunk, jobs):
-            yield from zip(indices, samples, strict=True)
+        yield from pool.imap_unordered(fn, jobs)
         pool.close()
     finally:
         pool.terminate()
         pool.join()
+
+
+def _results(jobs: list[tuple[DataSpec, list[int]]], workers: int) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
+    for indices, samples in run_jobs(_draw_chunk, jobs, workers, close=close_view):
+        yield from zip(indices, samples, strict=True)
 
 
 def generate(spec: DataSpec, indices: Sequence[int], workers: int = 1, desc: str = "") -> dict[str, np.ndarray]:

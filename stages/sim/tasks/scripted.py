@@ -447,6 +447,7 @@ def write_scripted_inits(task: str, split: str, instances: list[int], seeds: lis
               "planner": "scripted"}
     with ArtifactWriter(out, schema="dex.inits", stage="scripted-inits", config=config,
                         overwrite=overwrite) as w:
+        w.array("placement", np.arange(len(rows), dtype=np.int64), ("init",))
         w.array("instance", np.array([r[0] for r in rows], np.int32), ("init",))
         w.array("seed", np.array([r[1] for r in rows], np.int32), ("init",))
         w.array("object_xyz", np.stack([r[2].object_xyz for r in rows]), ("init", "xyz"))
@@ -454,6 +455,8 @@ def write_scripted_inits(task: str, split: str, instances: list[int], seeds: lis
         w.array("palm_pose", np.stack([r[2].palm_pose for r in rows]), ("init", "row", "col"))
         for name in ("grasp_qpos", "mgp_qpos", "mgpr_qpos"):
             w.array(name, np.stack([getattr(r[2], name) for r in rows]), ("init", "joint"))
+        # The scripted start is itself backed off the part: it is its own pre-grasp.
+        w.array("pregrasp_qpos", np.stack([r[2].grasp_qpos for r in rows]), ("init", "joint"))
         w.array("hand_type", np.zeros(len(rows), np.int8), ("init",))
         w.array("valid", np.array([r[2].valid for r in rows]), ("init",))
         w.meta.update(task=task, split=split)

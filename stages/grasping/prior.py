@@ -1,0 +1,271 @@
+"""The grasp prior, one placement at a time: segment -> propose -> map -> collide -> IK.
+
+Phase one of the method as library code. The single stages (`dex segment`, `dex propose-grasps`,
+`dex map-grasps`, `dex solve-ik`) run one step over a whole artifact and call the per-step
+functions here (:func:`map_scene`, :func:`solve_scene`); :class:`GraspPrior` chains all of them
+for one capture and is what `dex plan-inits` and `bench/grasp.py` run. Scene ``index`` seeds the
+random steps the way the single stages seed scene ``index`` of an artifact, so the chain and the
+stages run one after the other give the same joint angles.
+
+Besides the grasp, a plan holds the start states of the two weaker priors the paper compares
+with: MGP (the palm at the pre-grasp position, home orientation, open hand) and MGPR (the
+pre-grasp palm pose, open hand). They start from the pre-grasp pose, backed off the part, so an
+open hand does not start inside it.
+
+Example::
+
+    prior = GraspPrior("laptop", PriorSettings(), segmenter=OracleSegmenter())
+    plan = prior.plan(capture, index=0)
+    plan.grasp_qpos, plan.seconds    # (22,) start joints; seconds per step
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stages.core.seeding import derive_seed, rng_for
+from stages.grasping.collision import HandModel
+from stages.grasping.grasp_array import GraspSet
+from stages.grasping.hand_map import (
+    DEFAULT_TABLE_PATH,
+    DexterousGrasps,
+    HandTable,
+    RejectReason,
+    Selection,
+    SelectionConfig,
+    map_to_hand_types,
+    select_grasps,
+)
+from stages.grasping.ik import ArmIK, GraspIK, solve_first_reachable
+from stages.grasping.proposers import DEFAULT_PROPOSER, GraspScene, get_proposer
+
+STEPS: tuple[str, ...] = ("segment", "propose", "map_collide", "ik", "priors")
+ARM_DOF = 6
+N_JOINTS = 22
+
+
+@dataclass(frozen=True)
+class MapSettings:
+    """How two-finger grasps become dexterous grasps and which survive (`dex map-grasps`)."""
+
+    width_clearance_m: float = 0.01  # added to each grasp width: fingertips start off the part
+    pregrasp_opening_m: float = 0.03  # the pre-grasp hand is shaped for a part this much wider
+    pregrasp_backoff_m: float = 0.05  # the pre-grasp palm stands this far back along the approach
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
+
+
+@dataclass(frozen=True)
+class IKSettings:
+    """The arm IK of `dex solve-ik`."""
+
+    batch: int = 8  # candidates per batched solve
+    rounds: int = 2  # seed rounds per solve
+    seeds_per_round: int = 8  # seeds per target and round
+    seed: int = 0  # root of the random IK seeds
+
+
+@dataclass(frozen=True)
+class PriorSettings:
+    """Everything a plan depends on besides the capture and the segmenter."""
+
+    proposer: str = DEFAULT_PROPOSER
+    max_grasps: int = 50
+    seed: int = 0  # root seed of the proposer and of the segmenter's sub-cloud draws
+    table_path: Path = DEFAULT_TABLE_PATH
+    mapping: MapSettings = field(default_factory=MapSettings)
+    ik: IKSettings = field(default_factory=IKSettings)
+
+
+def map_scene(
+    grasps: GraspSet,
+    cloud: NDArray[np.floating],
+    camera_position: NDArray[np.floating],
+    table_top_z_m: float,
+    table: HandTable,
+    model: HandModel,
+    settings: MapSettings = MapSettings(),
+) -> tuple[DexterousGrasps, Selection]:
+    """One scene's two-finger grasps to dexterous candidates, and the verdict on each."""
+    candidates = map_to_hand_types(grasps, table, settings.width_clearance_m,
+                                   settings.pregrasp_opening_m, settings.pregrasp_backoff_m)
+    verdict = select_grasps(candidates, cloud, camera_position, table_top_z_m, model,
+                            settings.selection)
+    return candidates, verdict
+
+
+def solve_scene(
+    ik: ArmIK,
+    palm_pose: NDArray[np.floating],
+    pregrasp_palm_pose: NDArray[np.floating],
+    reject_reason: NDArray[np.integer],
+    camera_distance_m: NDArray[np.floating],
+    batch: int = 8,
+) -> GraspIK:
+    """IK for the kept candidates of one scene, closest to the camera first, until one is
+    reachable with its pre-grasp."""
+    kept = np.flatnonzero(np.asarray(reject_reason) == RejectReason.NONE)
+    order = kept[np.argsort(np.asarray(camera_distance_m)[kept], kind="stable")]
+    return solve_first_reachable(ik, palm_pose, pregrasp_palm_pose, order, batch)
+
+
+Segmenter = Callable[[str, NDArray[np.float32], NDArray[np.int8] | None, int], NDArray[np.bool_]]
+
+
+class OracleSegmenter:
+    """The ground-truth functional part (`dex segment --oracle-seg`)."""
+
+    def __call__(self, task: str, points: NDArray[np.float32], labels: NDArray[np.int8] | None,
+                 index: int) -> NDArray[np.bool_]:
+        from stages.core.errors import ConfigError
+        from stages.datasets.scenes import oracle_mask
+
+        if labels is None:
+            raise ConfigError("the oracle segmenter needs ground-truth labels (simulated "
+                              "captures); pass a segmentation model instead")
+        return oracle_mask(labels, np.ones(len(points), bool))
+
+
+class ModelSegmenter:
+    """A `dex train-seg` net (`dex segment --model`); sub-clouds drawn as the stage draws them."""
+
+    def __init__(self, model_path: Path, task: str, seed: int = 0) -> None:
+        from stages.core.errors import ConfigError
+        from stages.nets.artifact import read_model
+
+        self.net, art = read_model(model_path, kind="seg")
+        if art.meta["task"] != task:
+            raise ConfigError(f"{model_path} segments {art.meta['task']} objects; pass a {task} model")
+        self.chunk = int(art.meta["points_per_cloud"])
+        self.seed = seed
+        self.content_hash = art.header["content_hash"]
+
+    def __call__(self, task: str, points: NDArray[np.float32], labels: NDArray[np.int8] | None,
+                 index: int) -> NDArray[np.bool_]:
+        from stages.datasets.scenes import functional_mask
+
+        return functional_mask(self.net, task, points, np.ones(len(points), bool), self.chunk,
+                               rng_for("segment", self.seed, index))
+
+
+@dataclass(frozen=True)
+class PlannedGrasp:
+    """One placement's grasp prior.
+
+    Attributes:
+        valid: a collision-free, reachable grasp was found.
+        palm_pose: (4, 4) the chosen grasp's palm_center pose, robot base frame (NaN if none).
+        hand_type: its ``HandType`` (-1 if none).
+        grasp_qpos: (22,) arm from IK + hand B (NaN if none).
+        pregrasp_qpos: (22,) the pre-grasp: backed off, hand opened.
+        mgp_qpos: (22,) MGP's start: pre-grasp palm position, home palm rotation, open hand.
+        mgpr_qpos: (22,) MGPR's start: pre-grasp palm pose, open hand.
+        grasp_count: two-finger grasps proposed.
+        reject_counts: (len(RejectReason),) candidates per reject reason (0 = kept).
+        functional_points: points the segmenter called functional.
+        seconds: per step of ``STEPS``.
+    """
+
+    valid: bool
+    palm_pose: NDArray[np.float64]
+    hand_type: int
+    grasp_qpos: NDArray[np.float64]
+    pregrasp_qpos: NDArray[np.float64]
+    mgp_qpos: NDArray[np.float64]
+    mgpr_qpos: NDArray[np.float64]
+    grasp_count: int
+    reject_counts: NDArray[np.int32]
+    functional_points: int
+    seconds: dict[str, float]
+
+
+class GraspPrior:
+    """Phase one for one task: holds the proposer, hand table, hand model and IK solver.
+
+    Args:
+        task: laptop, faucet, bucket or toilet (sets the table height).
+        settings: the steps' settings.
+        segmenter: the functional-part segmenter (:class:`ModelSegmenter` or
+            :class:`OracleSegmenter`).
+    """
+
+    def __init__(self, task: str, settings: PriorSettings, segmenter: Segmenter) -> None:
+        from stages.sim.cameras import table_top_z
+        from stages.sim.tasks.scripted import OPEN_HAND
+        from stages.sim.world import HOME_QPOS
+
+        self.task = task
+        self.settings = settings
+        self.segmenter = segmenter
+        self.proposer = get_proposer(settings.proposer)
+        self.table = HandTable.read(settings.table_path)
+        self.model = HandModel()
+        s = settings.ik
+        self.ik = ArmIK(seeds_per_round=s.seeds_per_round, rounds=s.rounds, seed=s.seed)
+        self.table_z = table_top_z(task)
+        self.home_palm_rotation = self.ik.forward(HOME_QPOS[None, :ARM_DOF])[0, :3, :3]
+        self.open_hand = np.asarray(OPEN_HAND, np.float64)
+
+    def plan(self, points: NDArray[np.floating], labels: NDArray[np.int8] | None,
+             camera_pose: NDArray[np.floating], camera_K: NDArray[np.floating],
+             image_size: tuple[int, int], index: int) -> PlannedGrasp:
+        """Plan the grasp of one initial-camera capture.
+
+        Args:
+            points: (N, 3) the capture's cloud, robot base frame.
+            labels: (N,) its ground truth (the oracle segmenter needs it), or None.
+            camera_pose: (4, 4) ``T_robot_cam``; camera_K: (3, 3); image_size: (w, h).
+            index: the scene's index: seeds the proposer and the segmenter's draws.
+        """
+        seconds: dict[str, float] = {}
+        clock = time.perf_counter()
+
+        def lap(step: str) -> None:
+            nonlocal clock
+            now = time.perf_counter()
+            seconds[step] = now - clock
+            clock = now
+
+        points = np.asarray(points, np.float32)
+        mask = self.segmenter(self.task, points, labels, index)
+        lap("segment")
+        scene = GraspScene(points.astype(np.float64), mask, np.asarray(camera_pose, np.float64),
+                           np.asarray(camera_K, np.float64), (int(image_size[0]), int(image_size[1])))
+        s = self.settings
+        grasps = self.proposer.propose(scene, s.max_grasps, derive_seed(s.seed, index))
+        lap("propose")
+        candidates, verdict = map_scene(grasps, scene.points, scene.camera_pose[:3, 3], self.table_z,
+                                        self.table, self.model, s.mapping)
+        lap("map_collide")
+        result = solve_scene(self.ik, candidates.palm_pose, candidates.pregrasp_palm_pose,
+                             verdict.reject_reason, verdict.camera_distance_m, s.ik.batch)
+        lap("ik")
+        nan22 = np.full(N_JOINTS, np.nan)
+        c = result.candidate
+        palm_pose, hand_type = np.full((4, 4), np.nan), -1
+        grasp_q = pregrasp_q = mgp_q = mgpr_q = nan22
+        if c >= 0:
+            palm_pose, hand_type = candidates.palm_pose[c], int(candidates.hand_type[c])
+            grasp_q = np.concatenate([result.grasp_arm_qpos, candidates.hand_qpos[c]])
+            pregrasp_q = np.concatenate([result.pregrasp_arm_qpos, candidates.pregrasp_hand_qpos[c]])
+            mgp_q, mgpr_q = self._weaker_priors(candidates.pregrasp_palm_pose[c], result.pregrasp_arm_qpos)
+        lap("priors")
+        reject = np.bincount(verdict.reject_reason.astype(np.intp), minlength=len(RejectReason))
+        return PlannedGrasp(c >= 0, palm_pose, hand_type, grasp_q, pregrasp_q, mgp_q, mgpr_q,
+                            len(grasps), reject.astype(np.int32), int(mask.sum()), seconds)
+
+    def _weaker_priors(self, pregrasp_pose: NDArray[np.float64], pregrasp_arm: NDArray[np.float64]
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """MGP's and MGPR's start joints (NaN arm where IK finds none)."""
+        mgpr_arm = pregrasp_arm  # the pre-grasp's own arm solution holds its palm pose
+        mgp_pose = pregrasp_pose.copy()
+        mgp_pose[:3, :3] = self.home_palm_rotation
+        solved = self.ik.solve(mgp_pose[None], reference=pregrasp_arm[None])
+        mgp_arm = solved.qpos[0] if solved.success[0] else np.full(ARM_DOF, np.nan)
+        return (np.concatenate([mgp_arm, self.open_hand]),
+                np.concatenate([mgpr_arm, self.open_hand]))

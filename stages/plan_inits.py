@@ -1,0 +1,162 @@
+"""Plan the grasp prior for many placements: the start states of the grasp-based init modes.
+
+Example:
+
+    dex plan-inits --task laptop --split train --n 2000 --model models/laptop-seg.zarr --out inits.zarr
+    dex plan-inits --task laptop --split test --n 24 --oracle-seg --workers 2 --out inits-test.zarr
+
+    # one shard per machine, then merge (same content hash as one run)
+    dex plan-inits --task laptop --n 2000 --model M.zarr --shard 0/4 --out shard0.zarr
+    dex plan-inits --merge shard*.zarr --out inits.zarr
+
+Placement k is instance k mod I of the split (I instances: `--instance`, repeatable, default
+all) at placement seed `--seed` + k div I, placed and captured by the initial camera as `dex
+capture-scene` does. Each goes through the whole of phase one, the steps of `dex segment` ->
+`dex propose-grasps` -> `dex map-grasps` -> `dex solve-ik` with their defaults (scene index k
+seeds the random steps, as scene k of an artifact in those stages): the functional part by the
+`--model` net (or the ground truth with `--oracle-seg`), two-finger grasps by `--proposer`,
+four dexterous grasps each, the collision check, the one closest to the camera that the arm
+reaches. Besides the grasp (`grasp_qpos`: arm by IK, hand B) each row holds its pre-grasp and
+the starts of the weaker priors: MGP (pre-grasp palm position, home palm rotation, open hand)
+and MGPR (pre-grasp palm pose, open hand). `valid` is False where no grasp was found.
+
+Writes a `dex.inits` artifact keyed by (instance, placement seed), which the task environments
+read (`init_mode="grasp" | "mgp" | "mgpr"`, `inits_path=`). Placement k depends on k alone, so
+the artifact is the same for any `--workers` and any sharding. Prints the share planned, the
+reject reasons and the seconds per step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from stages.core.errors import ConfigError, InputNotFoundError, OutputExistsError
+from stages.sim.layout import TASKS
+
+if TYPE_CHECKING:
+    from stages.grasping.planning import PlanSpec
+
+
+@dataclass
+class PlanInitsConfig:
+    out: Path  # the dex.inits artifact to write
+    task: str | None = None  # laptop, faucet, bucket or toilet (not with --merge)
+    split: str = "train"  # which object instances
+    n: int = 100  # placements in the whole plan (all shards)
+    instances: list[int] = field(default_factory=list)  # instance indices, cycled; empty: all
+    seed: int = 0  # placement seed of the first round over the instances
+    big: bool = False  # place in the 16x workspace
+    model: Path | None = None  # dex train-seg model of the task
+    oracle_seg: bool = False  # the ground-truth functional part instead of a model's
+    proposer: str = "antipodal"  # two-finger grasp backend
+    max_grasps: int = 50  # most two-finger grasps per placement
+    grasp_seed: int = 0  # root seed of the proposer, the segmenter's draws and the IK seeds
+    workers: int = 1  # worker processes
+    shard: str | None = None  # "i/n": plan shard i of n
+    merge: list[Path] = field(default_factory=list)  # shards to merge instead of planning
+    overwrite: bool = False  # replace an existing output
+
+    def __post_init__(self) -> None:
+        if self.merge:
+            if self.task is not None or self.shard is not None:
+                raise ConfigError("--merge takes the shard artifacts and --out only; leave out "
+                                  "--task and --shard")
+        else:
+            if self.task is None:
+                raise ConfigError(f"pass --task (one of {', '.join(TASKS)}), or --merge SHARDS")
+            if (self.model is None) == (not self.oracle_seg):
+                raise ConfigError("pass either --model MODEL.zarr (dex train-seg) or --oracle-seg")
+            if self.model is not None and not self.model.exists():
+                raise InputNotFoundError(f"{self.model} does not exist; train one with "
+                                         f"`dex train-seg` or pass --oracle-seg")
+            if self.max_grasps < 1:
+                raise ConfigError(f"--max-grasps must be at least 1, got {self.max_grasps}")
+            from stages.grasping.proposers import check_proposer
+
+            check_proposer(self.proposer)
+            self.spec()  # checks task, split, n and instances
+        if self.out.exists() and not self.overwrite:
+            raise OutputExistsError(f"{self.out} exists; pass --overwrite to replace it")
+
+    def spec(self) -> PlanSpec:
+        from stages.grasping.planning import PlanSpec
+        from stages.grasping.prior import IKSettings, PriorSettings
+
+        assert self.task is not None
+        prior = PriorSettings(proposer=self.proposer, max_grasps=self.max_grasps,
+                              seed=self.grasp_seed, ik=IKSettings(seed=self.grasp_seed))
+        return PlanSpec(self.task, self.split, self.n, tuple(self.instances), self.seed, self.big,
+                        self.model, prior)
+
+
+def run(cfg: PlanInitsConfig) -> Path:
+    import numpy as np
+
+    from stages.core.artifacts import read_artifact
+    from stages.datasets.parallel import Shard
+    from stages.grasping.hand_map import RejectReason
+    from stages.grasping.planning import merge_inits, plan_placements, write_inits
+    from stages.grasping.prior import STEPS
+
+    timing = ""
+    if cfg.merge:
+        art = merge_inits(cfg.merge, cfg.out, config=cfg, overwrite=cfg.overwrite)
+    else:
+        spec = cfg.spec()
+        shard = Shard.parse(cfg.shard) if cfg.shard else Shard(0, 1)
+        indices = shard.indices(spec.n)
+        rows = plan_placements(spec, indices, workers=cfg.workers)
+        inputs = [read_artifact(spec.prior.table_path, "dex.hand_table")]
+        if spec.model is not None:
+            inputs.append(read_artifact(spec.model, "dex.model"))
+        art = write_inits(cfg.out, spec.identity(), rows.arrays, stage="plan-inits", config=cfg,
+                          covered=(indices.start, indices.stop), inputs=inputs,
+                          reject_counts=rows.reject_counts, overwrite=cfg.overwrite)
+        per_step = ", ".join(f"{s} {np.median(rows.seconds[s]):.3f}" for s in STEPS)
+        total = np.median(sum(rows.seconds[s] for s in STEPS))
+        timing = f"; median s per placement: {per_step} (total {total:.3f}, capture excluded)"
+    m = art.meta
+    valid, n_rows = m["valid_count"], len(art.load("valid"))
+    rejects = m.get("reject_counts", {})
+    reject_text = ", ".join(f"{k} {v}" for k, v in rejects.items() if k != RejectReason.NONE.name.lower())
+    start, stop = m["placement_range"]
+    typer.echo(
+        f"wrote {cfg.out}: {m['task']} {m['split']}, placements {start}..{stop - 1} of {m['n']}; "
+        f"grasp planned for {valid}/{n_rows} ({valid / max(n_rows, 1):.1%}); hand types "
+        f"{dict(zip(('wrap', 'pinch', 'tripod', 'hook'), m['hand_type_counts'], strict=True))}; "
+        f"candidates rejected: {reject_text or 'n/a'}{timing}"
+    )
+    return cfg.out
+
+
+def cli(
+    out: Annotated[Path, typer.Option(help="dex.inits artifact to write.")],
+    shards: Annotated[list[Path] | None, typer.Argument(help="With --merge: the shard artifacts.")] = None,
+    task: Annotated[str | None, typer.Option(help=f"Task: {', '.join(TASKS)}.")] = None,
+    split: Annotated[str, typer.Option(help="Object instances: train or test.")] = "train",
+    n: Annotated[int, typer.Option(help="Placements in the whole plan.")] = 100,
+    instance: Annotated[list[int] | None, typer.Option(help="Instance index (repeatable; default: all).")] = None,
+    seed: Annotated[int, typer.Option(help="Placement seed of the first round over the instances.")] = 0,
+    big: Annotated[bool, typer.Option("--big", help="16x placement area.")] = False,
+    model: Annotated[Path | None, typer.Option(help="dex.model from dex train-seg.")] = None,
+    oracle_seg: Annotated[bool, typer.Option("--oracle-seg", help="Ground-truth functional part.")] = False,
+    proposer: Annotated[str, typer.Option(help="Two-finger grasp backend.")] = "antipodal",
+    max_grasps: Annotated[int, typer.Option(help="Most two-finger grasps per placement.")] = 50,
+    grasp_seed: Annotated[int, typer.Option(help="Root seed of proposer, segmenter and IK.")] = 0,
+    workers: Annotated[int, typer.Option(help="Worker processes.")] = 1,
+    shard: Annotated[str | None, typer.Option(help="Plan shard i of n, as i/n.")] = None,
+    merge: Annotated[bool, typer.Option("--merge", help="Merge the SHARDS into --out.")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing output.")] = False,
+) -> None:
+    if shards and not merge:
+        raise ConfigError("shard paths are taken with --merge only")
+    if merge and not shards:
+        raise ConfigError("--merge needs the shard artifacts, e.g. dex plan-inits --merge shard*.zarr --out all.zarr")
+    run(PlanInitsConfig(out=out, task=task, split=split, n=n, instances=list(instance or []),
+                        seed=seed, big=big, model=model, oracle_seg=oracle_seg, proposer=proposer,
+                        max_grasps=max_grasps, grasp_seed=grasp_seed, workers=workers, shard=shard,
+                        merge=list(shards or []) if merge else [], overwrite=overwrite))

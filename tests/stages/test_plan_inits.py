@@ -1,0 +1,163 @@
+"""`dex plan-inits`: the chain of phase one for many placements, read back and checked.
+
+The plan must equal the single stages run one after the other, be the same for any worker count
+and sharding, hold MGP/MGPR starts that put the palm where they say, and start the task
+environments at its joints.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from stages.capture_scene import CaptureSceneConfig
+from stages.capture_scene import run as capture
+from stages.cli import app
+from stages.core.artifacts import read_artifact
+from stages.grasping.ik import ArmIK
+from stages.map_grasps import MapGraspsConfig
+from stages.map_grasps import run as map_grasps
+from stages.plan_inits import PlanInitsConfig, run
+from stages.propose_grasps import ProposeGraspsConfig
+from stages.propose_grasps import run as propose
+from stages.segment import SegmentConfig
+from stages.segment import run as segment
+from stages.sim.tasks.inits import InitialGrasps
+from stages.sim.world import HOME_QPOS
+from stages.solve_ik import SolveIKConfig
+from stages.solve_ik import run as solve_ik
+
+torch.set_num_threads(1)
+TASK, SPLIT, INSTANCES = "laptop", "test", [0, 3]
+
+
+@pytest.fixture(scope="module")
+def plan(tmp_path_factory):
+    """Four placements: instances 0 and 3, placement seeds 0 and 1."""
+    out = tmp_path_factory.mktemp("plan") / "inits.zarr"
+    run(PlanInitsConfig(out=out, task=TASK, split=SPLIT, n=4, instances=INSTANCES, oracle_seg=True))
+    return out
+
+
+def test_plan_reads_back_with_planned_grasps(plan):
+    art = read_artifact(plan, "dex.inits")
+    assert art.load("placement").tolist() == [0, 1, 2, 3]
+    assert art.load("instance").tolist() == [0, 3, 0, 3]
+    assert art.load("seed").tolist() == [0, 0, 1, 1]
+    valid = art.load("valid")
+    assert valid.sum() >= 3, "laptop test placements should nearly all get a grasp"
+    for name in ("grasp_qpos", "pregrasp_qpos", "mgp_qpos", "mgpr_qpos", "palm_pose"):
+        assert np.isfinite(art.load(name)[valid]).all(), name
+        assert np.isnan(art.load(name)[~valid]).all(), name
+    assert set(art.load("hand_type")[valid].tolist()) <= {0, 1, 2, 3}
+    assert art.meta["valid_count"] == int(valid.sum())
+    assert sum(art.meta["reject_counts"].values()) > 0
+    # Grasp palm pose by FK of the grasp's arm joints: the IK stage's accuracy.
+    ik = ArmIK()
+    q = art.load("grasp_qpos")[valid]
+    reached = ik.forward(q[:, :6])
+    palm = art.load("palm_pose")[valid]
+    assert np.abs(reached[:, :3, 3] - palm[:, :3, 3]).max() < 1e-3
+    rows = InitialGrasps.read(plan, TASK, SPLIT)  # what the environments read
+    assert rows.valid.sum() == valid.sum()
+
+
+def test_weaker_priors_keep_position_or_pose_with_an_open_hand(plan):
+    art = read_artifact(plan, "dex.inits")
+    valid = art.load("valid")
+    ik = ArmIK()
+    pre = ik.forward(art.load("pregrasp_qpos")[valid][:, :6])
+    mgpr = art.load("mgpr_qpos")[valid]
+    mgp = art.load("mgp_qpos")[valid]
+    ok = np.isfinite(mgp).all(axis=1)
+    assert ok.sum() >= 1
+    mgpr_pose, mgp_pose = ik.forward(mgpr[:, :6]), ik.forward(mgp[ok][:, :6])
+    np.testing.assert_allclose(mgpr_pose, pre, atol=1e-6)  # MGPR: the pre-grasp palm pose
+    np.testing.assert_allclose(mgp_pose[:, :3, 3], pre[ok][:, :3, 3], atol=1e-3)  # MGP: its position
+    home = ik.forward(HOME_QPOS[None, :6])[0, :3, :3]
+    for pose in mgp_pose:  # ... and the home palm rotation
+        assert np.degrees(np.arccos(np.clip((np.trace(pose[:3, :3].T @ home) - 1) / 2, -1, 1))) < 0.5
+    np.testing.assert_array_equal(mgp[:, 6:], np.broadcast_to(HOME_QPOS[6:], mgp[:, 6:].shape))
+    np.testing.assert_array_equal(mgpr[:, 6:], np.broadcast_to(HOME_QPOS[6:], mgpr[:, 6:].shape))
+
+
+def test_plan_equals_the_single_stages_chained(plan, tmp_path):
+    """capture-scene -> segment -> propose-grasps -> map-grasps -> solve-ik gives the same joints."""
+    scene = tmp_path / "scene.zarr"
+    capture(CaptureSceneConfig(TASK, scene, SPLIT, INSTANCES, seed=0, n=1))  # placements 0, 1
+    segment(SegmentConfig(scene, oracle_seg=True))
+    propose(ProposeGraspsConfig(scene, tmp_path / "grasps.zarr"))
+    map_grasps(MapGraspsConfig(tmp_path / "grasps.zarr", scene, tmp_path / "dexgrasps.zarr"))
+    solve_ik(SolveIKConfig(tmp_path / "dexgrasps.zarr", tmp_path / "ik.zarr"))
+    chained = read_artifact(tmp_path / "ik.zarr", "dex.ik")
+    planned = read_artifact(plan, "dex.inits")
+    np.testing.assert_array_equal(chained.load("success"), planned.load("valid")[:2])
+    np.testing.assert_array_equal(chained.load("grasp_qpos"), planned.load("grasp_qpos")[:2])
+    np.testing.assert_array_equal(chained.load("pregrasp_qpos"), planned.load("pregrasp_qpos")[:2])
+
+
+def test_same_plan_for_any_workers_and_shards(plan, tmp_path):
+    whole = read_artifact(plan, "dex.inits").header["content_hash"]
+    two = tmp_path / "two.zarr"
+    run(PlanInitsConfig(out=two, task=TASK, split=SPLIT, n=4, instances=INSTANCES, oracle_seg=True,
+                        workers=2))
+    assert read_artifact(two, "dex.inits").header["content_hash"] == whole
+    shards = []
+    for i in range(2):
+        shards.append(tmp_path / f"shard{i}.zarr")
+        run(PlanInitsConfig(out=shards[-1], task=TASK, split=SPLIT, n=4, instances=INSTANCES,
+                            oracle_seg=True, shard=f"{i}/2"))
+    assert read_artifact(shards[0], "dex.inits").meta["placement_range"] == [0, 2]
+    merged = tmp_path / "merged.zarr"
+    result = CliRunner().invoke(app, ["plan-inits", "--merge", *map(str, reversed(shards)),
+                                      "--out", str(merged)])
+    assert result.exit_code == 0, result.output
+    assert read_artifact(merged, "dex.inits").header["content_hash"] == whole
+    # A shard left out is named.
+    result = CliRunner().invoke(app, ["plan-inits", "--merge", str(shards[1]), "--out",
+                                      str(tmp_path / "bad.zarr")])
+    assert result.exit_code != 0 and "leaves placements 0..1 out" in result.output
+
+
+def test_environment_starts_at_the_planned_grasp(plan):
+    import gymnasium as gym
+
+    import stages  # noqa: F401  (registers the environments)
+
+    rows = InitialGrasps.read(plan, TASK, SPLIT)
+    row = int(np.flatnonzero(rows.valid)[0])
+    env = gym.make("dex/Laptop-v0", split=SPLIT, instances=tuple(INSTANCES), init_mode="grasp",
+                   inits_path=str(plan))
+    try:
+        env.reset(seed=0, options={"instance": int(rows.instance[row]),
+                                   "placement_seed": int(rows.seed[row])})
+        q = env.unwrapped.world.robot.joint_positions()
+        np.testing.assert_allclose(q, rows.qpos["grasp"][row], atol=1e-4)
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "message"),
+    [
+        (["--task", "laptop"], 8, "pass either --model"),
+        (["--task", "laptop", "--oracle-seg", "--model", "m.zarr"], 8, "pass either --model"),
+        (["--task", "laptop", "--model", "missing.zarr"], 3, "missing.zarr does not exist"),
+        (["--task", "sofa", "--oracle-seg"], 9, "unknown task"),
+        (["--task", "laptop", "--oracle-seg", "--split", "test", "--instance", "12"], 8, "out of range"),
+        (["--task", "laptop", "--oracle-seg", "--proposer", "magic"], 9, "magic"),
+        (["--task", "laptop", "--oracle-seg", "--shard", "2/2"], 8, "--shard"),
+    ],
+)
+def test_bad_input_gets_a_one_line_error(tmp_path, args, code, message):
+    result = CliRunner().invoke(app, ["plan-inits", *args, "--out", str(tmp_path / "o.zarr")])
+    assert result.exit_code == code, result.output
+    assert message in result.output and len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "o.zarr").exists()
+
+
+def test_existing_output_needs_overwrite(plan):
+    result = CliRunner().invoke(app, ["plan-inits", "--task", "laptop", "--oracle-seg", "--out", str(plan)])
+    assert result.exit_code == 12 and "--overwrite" in result.output
