@@ -82,3 +82,9 @@ class SimulationError(DexError):
     """The simulation cannot be built or stepped (asset missing, bad URDF)."""
 
     exit_code = 13
+
+
+class NotSegmentedError(DexError):
+    """A scene artifact has no functional-part mask yet (`dex segment` adds it)."""
+
+    exit_code = 14

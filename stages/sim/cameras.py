@@ -8,12 +8,14 @@ point to the pixel coordinates whose integer values are where pixels sample the 
 TinyRenderer samples each pixel half a pixel left of and below its centre, so the principal point
 that describes its images is ``(W / 2, H / 2 - 1)``, not the image centre ``((W - 1) / 2,
 (H - 1) / 2)``; `K` uses the former, so that clouds back-projected from pybullet depth images with
-`K` lie on the surfaces, and a point projects to the pixel that shows it.
+`K` lie on the surfaces, and a point projects to the pixel that shows it. A real camera keeps its
+calibrated K instead (`Camera.from_intrinsics`; ``fovy_deg`` then follows from its fy).
 
 Example::
 
     cam = rl_camera("laptop").jittered(np.random.default_rng(0))
     uv, depth = cam.project(points_robot)
+    real = Camera.from_intrinsics(K, 640, 480, T_robot_cam)
 """
 
 from __future__ import annotations
@@ -91,9 +93,24 @@ def _frozen(array: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.f
     return out
 
 
+def _focal_of_fovy(height: int, fovy_deg: float) -> float:
+    """Focal length in pixels of a vertical field of view over ``height`` pixels."""
+    return 0.5 * height / np.tan(0.5 * np.deg2rad(fovy_deg))
+
+
+def _check_intrinsics(K: ArrayLike) -> NDArray[np.float64]:
+    """A read-only copy of a pinhole ``K``, or ConfigError naming what is wrong with it."""
+    K = _frozen(K, (3, 3), "K")
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ConfigError(f"K needs focal lengths fx, fy > 0, got fx={K[0, 0]}, fy={K[1, 1]}")
+    if K[1, 0] != 0 or np.any(K[2] != (0.0, 0.0, 1.0)):
+        raise ConfigError(f"K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}")
+    return K
+
+
 @dataclass(frozen=True, eq=False)
 class Camera:
-    """A pinhole depth camera with square pixels.
+    """A pinhole depth camera: square pixels and pybullet's principal point, or an explicit K.
 
     Attributes:
         width: Image width in pixels.
@@ -103,6 +120,12 @@ class Camera:
             robot base frame.
         near: Closest depth seen, in metres.
         far: Farthest depth seen, in metres.
+        intrinsics: None (simulated cameras): ``K`` follows from ``fovy_deg`` as pybullet renders
+            it. Or an explicit (3, 3) ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``, a real camera's
+            calibration: ``K`` is then that matrix and ``fovy_deg`` must be the one its ``fy``
+            gives at ``height`` (build such a camera with :meth:`from_intrinsics`). Only
+            ``fovy_deg`` reaches pybullet, so such a camera describes images; it is not what
+            TinyRenderer would render unless K is the derived one.
     """
 
     width: int
@@ -111,6 +134,7 @@ class Camera:
     T_robot_cam: NDArray[np.float64] = field(repr=False)
     near: float = 0.05
     far: float = 4.0
+    intrinsics: NDArray[np.float64] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.width < 1 or self.height < 1:
@@ -124,6 +148,34 @@ class Camera:
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise ConfigError("T_robot_cam must hold a rotation (orthonormal, det +1)")
         object.__setattr__(self, "T_robot_cam", T)
+        if self.intrinsics is not None:
+            K = _check_intrinsics(self.intrinsics)
+            if not np.isclose(_focal_of_fovy(self.height, self.fovy_deg), K[1, 1], rtol=1e-9):
+                raise ConfigError(
+                    f"fovy_deg {self.fovy_deg} does not match the intrinsics' fy {K[1, 1]} at "
+                    f"height {self.height}; build the camera with Camera.from_intrinsics"
+                )
+            object.__setattr__(self, "intrinsics", K)
+
+    @classmethod
+    def from_intrinsics(
+        cls,
+        K: ArrayLike,
+        width: int,
+        height: int,
+        T_robot_cam: ArrayLike,
+        *,
+        near: float = 0.05,
+        far: float = 4.0,
+    ) -> Camera:
+        """A camera with an explicit (3, 3) ``K`` (a real camera's); ``fovy_deg`` follows from fy.
+
+        ``K`` must be ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` with fx, fy > 0 (pixels need not
+        be square, nor the principal point centred).
+        """
+        K = _check_intrinsics(K)
+        fovy = float(np.rad2deg(2.0 * np.arctan(0.5 * height / K[1, 1])))
+        return cls(width, height, fovy, np.asarray(T_robot_cam, dtype=np.float64), near, far, K)
 
     @classmethod
     def look_at(
@@ -157,12 +209,17 @@ class Camera:
 
     @property
     def fy(self) -> float:
-        """Focal length in pixels (the same along x: pixels are square)."""
-        return 0.5 * self.height / np.tan(0.5 * np.deg2rad(self.fovy_deg))
+        """Vertical focal length in pixels (the same along x unless ``intrinsics`` says otherwise)."""
+        if self.intrinsics is not None:
+            return float(self.intrinsics[1, 1])
+        return _focal_of_fovy(self.height, self.fovy_deg)
 
     @property
     def K(self) -> NDArray[np.float64]:
-        """(3, 3) intrinsic matrix of pybullet's images (see the module docstring)."""
+        """(3, 3) intrinsic matrix: ``intrinsics`` where given, else that of pybullet's images
+        (see the module docstring)."""
+        if self.intrinsics is not None:
+            return self.intrinsics.copy()
         f = self.fy
         return np.array(
             [[f, 0.0, 0.5 * self.width], [0.0, f, 0.5 * self.height - 1.0], [0.0, 0.0, 1.0]]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -153,3 +155,58 @@ def test_unknown_task_lists_the_choices() -> None:
     for preset in (rl_camera, initial_camera, crop_box):
         with pytest.raises(UnknownNameError, match="laptop"):
             preset("fuacet")
+
+
+def test_explicit_intrinsics() -> None:
+    K = np.array([[610.0, 0.5, 322.0], [0.0, 605.0, 236.5], [0.0, 0.0, 1.0]])
+    T = initial_camera("laptop").T_robot_cam
+    cam = Camera.from_intrinsics(K, 640, 480, T)
+    np.testing.assert_array_equal(cam.K, K)
+    assert cam.fy == 605.0
+    # fovy follows from fy, so code that reads it (pybullet's projection) stays consistent.
+    assert cam.fovy_deg == pytest.approx(np.rad2deg(2 * np.arctan(240.0 / 605.0)))
+    np.testing.assert_array_equal(cam.T_robot_cam, T)
+    # K is a copy; the camera's own is read-only.
+    cam.K[0, 0] = 1.0
+    assert cam.K[0, 0] == 610.0
+    with pytest.raises(ValueError):
+        cam.intrinsics[0, 0] = 1.0
+    # project() uses the explicit K, skew included.
+    pc = np.array([[0.1, -0.05, 0.8]])
+    uv, depth = cam.project(pc @ T[:3, :3].T + T[:3, 3])
+    np.testing.assert_allclose(uv[0], [610 * 0.125 + 0.5 * -0.0625 + 322.0, 605 * -0.0625 + 236.5])
+    np.testing.assert_allclose(depth, [0.8])
+    # Jitter moves the pose and keeps the calibration.
+    jittered = cam.jittered(np.random.default_rng(0))
+    np.testing.assert_array_equal(jittered.K, K)
+    assert not np.allclose(jittered.T_robot_cam, T)
+
+
+def test_derived_intrinsics_unchanged() -> None:
+    cam = initial_camera("laptop")
+    assert cam.intrinsics is None
+    f = 120.0 / np.tan(np.deg2rad(29.0))
+    np.testing.assert_allclose(cam.K, [[f, 0, 160.0], [0, f, 119.0], [0, 0, 1]])
+    # The same K made explicit gives the same camera.
+    again = Camera.from_intrinsics(cam.K, 320, 240, cam.T_robot_cam)
+    np.testing.assert_allclose(again.K, cam.K, rtol=1e-15)
+    assert again.fovy_deg == pytest.approx(cam.fovy_deg, rel=1e-12)
+    assert again.fy == pytest.approx(cam.fy, rel=1e-12)
+
+
+def test_invalid_intrinsics_are_rejected() -> None:
+    T = np.eye(4)
+    with pytest.raises(ConfigError, match="shape"):
+        Camera.from_intrinsics(np.eye(2), 64, 48, T)
+    with pytest.raises(ConfigError, match="fx, fy > 0"):
+        Camera.from_intrinsics([[0, 0, 32], [0, 50, 24], [0, 0, 1]], 64, 48, T)
+    with pytest.raises(ConfigError, match=r"\[0, 0, 1\]"):
+        Camera.from_intrinsics([[50, 0, 32], [0, 50, 24], [0, 1, 1]], 64, 48, T)
+    with pytest.raises(ConfigError, match="finite"):
+        Camera.from_intrinsics([[50, 0, np.nan], [0, 50, 24], [0, 0, 1]], 64, 48, T)
+    cam = Camera.from_intrinsics([[50, 0, 32], [0, 50, 24], [0, 0, 1]], 64, 48, T)
+    # A field of view that disagrees with the explicit fy is refused.
+    with pytest.raises(ConfigError, match="from_intrinsics"):
+        replace(cam, fovy_deg=60.0)
+    with pytest.raises(ConfigError, match="from_intrinsics"):
+        replace(cam, height=96)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +13,7 @@ from typer.testing import CliRunner
 from stages.core.artifacts import read_artifact
 from stages.core.errors import (
     ConfigError,
-    DexError,
+    NotSegmentedError,
     OutputExistsError,
     SchemaMismatchError,
     UnknownNameError,
@@ -23,21 +21,6 @@ from stages.core.errors import (
 from stages.grasping.grasp_array import GRASP_FIELDS, read_grasps
 from stages.grasping.proposers import read_grasp_scenes
 from stages.propose_grasps import ProposeGraspsConfig, run
-
-
-def _grasping_fixtures():
-    """tests/grasping/conftest.py, whose scene factories this directory cannot see otherwise."""
-    name = "dex_tests_grasping_fixtures"
-    if name not in sys.modules:
-        path = Path(__file__).resolve().parents[1] / "grasping" / "conftest.py"
-        spec = importlib.util.spec_from_file_location(name, path)
-        sys.modules[name] = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(sys.modules[name])
-    return sys.modules[name]
-
-
-make_scenes = _grasping_fixtures().make_scenes
-_one_thread = _grasping_fixtures()._one_thread  # autouse: torch on one thread
 
 
 def test_propose_grasps_writes_sorted_grasps_on_the_functional_part(make_scenes, tmp_path: Path) -> None:
@@ -74,7 +57,7 @@ def test_propose_grasps_errors(make_scenes, tmp_path: Path) -> None:
         ProposeGraspsConfig(scene=scenes, out=scenes, overwrite=True)
 
     unsegmented = make_scenes("faucet", with_mask=False, name="raw.zarr")
-    with pytest.raises(DexError, match=r"no functional_mask; segment it first with `dex segment .*raw.zarr --model") as info:
+    with pytest.raises(NotSegmentedError, match=r"no functional_mask; segment it first with `dex segment .*raw.zarr --model") as info:
         run(ProposeGraspsConfig(scene=unsegmented, out=tmp_path / "g.zarr"))
     assert "--oracle-seg" in str(info.value) and "\n" not in str(info.value)
     assert not (tmp_path / "g.zarr").exists()

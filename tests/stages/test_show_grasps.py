@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,21 +16,6 @@ from stages.propose_grasps import ProposeGraspsConfig
 from stages.propose_grasps import run as propose
 from stages.show_grasps import ShowGraspsConfig, _hand_collision_boxes, hand_boxes, run
 from stages.sim.robots.kinematics import PALM_CENTER_LINK, PALM_LINK, HandArmKinematics
-
-
-def _grasping_fixtures():
-    """tests/grasping/conftest.py, whose scene factories this directory cannot see otherwise."""
-    name = "dex_tests_grasping_fixtures"
-    if name not in sys.modules:
-        path = Path(__file__).resolve().parents[1] / "grasping" / "conftest.py"
-        spec = importlib.util.spec_from_file_location(name, path)
-        sys.modules[name] = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(sys.modules[name])
-    return sys.modules[name]
-
-
-make_scenes = _grasping_fixtures().make_scenes
-_one_thread = _grasping_fixtures()._one_thread  # autouse: torch on one thread
 
 
 def _pixels(path: Path) -> np.ndarray:

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stages.core.artifacts import Artifact, read_artifact
-from stages.core.errors import CorruptArtifactError, DexError, UnknownNameError
+from stages.core.errors import CorruptArtifactError, NotSegmentedError, UnknownNameError
 from stages.grasping.grasp_array import GraspSet
 
 
@@ -59,11 +59,11 @@ def read_grasp_scenes(path: str | os.PathLike[str]) -> tuple[Artifact, list[Gras
     """Open a segmented ``dex.scenes`` artifact and unpack each scene's valid points.
 
     Raises:
-        DexError: the scenes have no ``functional_mask`` (they were not segmented yet).
+        NotSegmentedError: the scenes have no ``functional_mask`` (not segmented yet).
     """
     art = read_artifact(path, "dex.scenes")
     if "functional_mask" not in art:
-        raise DexError(
+        raise NotSegmentedError(
             f"{art.path} has no functional_mask; segment it first with "
             f"`dex segment {art.path} --model MODEL` (or `--oracle-seg` for ground truth)"
         )
