@@ -18,19 +18,31 @@ import time
 import numpy as np
 import torch
 
-from stages.datasets.parallel import generate
-from stages.datasets.samples import DataSpec
+from stages.datasets.samples import DataSpec, make_sample
+from stages.datasets.views import SceneView
 from stages.nets.pointnet import PointNetSeg, preset
 from stages.nets.training import PointSet, TrainSettings, minibatches, set_threads
 from stages.sim.layout import TASKS
+from stages.sim.objects import N_INSTANCES
 
 
-def gen_rate(task: str, kind: str, n: int) -> float:
-    """Samples per second in this process (the first instance's world build included)."""
-    spec = DataSpec(task, kind, "train", n=n)
+def gen_rate(task: str, kind: str, n: int) -> tuple[float, float]:
+    """Samples per second in this process once the instance's world is built, and the seconds
+    the build took. A dataset of N samples builds one world per instance (20 train instances)
+    and per worker, so at the paper's sizes the steady rate is what counts."""
+    spec = DataSpec(task, kind, "train", n=n * N_INSTANCES["train"])
     t = time.perf_counter()
-    generate(spec, range(n), workers=1)
-    return n / (time.perf_counter() - t)
+    view = SceneView(task, "train", 0)
+    build = time.perf_counter() - t
+    try:
+        make_sample(view, spec, 0)  # warm-up: first render, caches
+        t = time.perf_counter()
+        for k in range(1, n + 1):
+            make_sample(view, spec, k * N_INSTANCES["train"])  # samples of instance 0
+        rate = n / (time.perf_counter() - t)
+    finally:
+        view.close()
+    return rate, build
 
 
 def epoch_seconds(arch: str, n_classes: int, points: int, train_points: int, samples: int,
@@ -64,10 +76,11 @@ def main() -> None:
     parser.add_argument("--train-samples", type=int, default=256, help="clouds timed per net")
     parser.add_argument("--threads", type=int, default=1, help="torch threads for training")
     args = parser.parse_args()
-    print(f"{'task':8s} {'seg samples/s/core':>19s} {'pretrain samples/s/core':>24s}")
+    print(f"{'task':8s} {'seg samples/s/core':>19s} {'pretrain samples/s/core':>24s} "
+          f"{'world build s (seg, pretrain)':>30s}")
     for task in args.tasks:
-        seg, pre = gen_rate(task, "seg", args.n), gen_rate(task, "pretrain", args.n)
-        print(f"{task:8s} {seg:19.1f} {pre:24.1f}")
+        (seg, seg_build), (pre, pre_build) = gen_rate(task, "seg", args.n), gen_rate(task, "pretrain", args.n)
+        print(f"{task:8s} {seg:19.1f} {pre:24.1f} {seg_build:14.2f} {pre_build:8.2f}")
     threads = set_threads(args.threads)
     seg_epoch = epoch_seconds("pointnet", 2, 2048, 1024, args.train_samples, 3000)
     pre_epoch = epoch_seconds("smallpn", 4, 512, 0, args.train_samples, 6000)

@@ -46,7 +46,7 @@ import typer
 
 from stages.core.errors import ConfigError, InputNotFoundError, OutputExistsError
 from stages.sim.layout import TASKS, check_task
-from stages.sim.objects import N_INSTANCES, check_split
+from stages.sim.objects import N_INSTANCES, check_instances
 
 DEPTH_SPLIT = "real"  # the split a depth capture is stored under
 SIM_ONLY_FIELDS = ("split", "instances", "seed", "n", "big")
@@ -88,14 +88,9 @@ class CaptureSceneConfig:
         if depth_only:
             raise ConfigError(f"options for a real frame only: {', '.join(depth_only)}; pass "
                               "--depth FRAME too, or drop them")
-        check_split(self.split)
+        check_instances(self.split, self.instances)
         if self.n < 1:
             raise ConfigError(f"--n must be at least 1, got {self.n}")
-        count = N_INSTANCES[self.split]
-        bad = [i for i in self.instances if not 0 <= i < count]
-        if bad:
-            raise ConfigError(f"instance {bad[0]} is out of range for the {self.split} split; "
-                              f"expected 0 to {count - 1}")
 
     def _check_depth(self) -> None:
         sim_only = [name for name, unset in (

@@ -113,10 +113,8 @@ def cli(
     merge: Annotated[bool, typer.Option("--merge", help="Merge the SHARDS into --out.")] = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing output.")] = False,
 ) -> None:
-    if shards and not merge:
-        raise ConfigError("shard paths are taken with --merge only")
-    if merge and not shards:
-        raise ConfigError("--merge needs the shard artifacts, e.g. dex gen-data --merge shard*.zarr --out all.zarr")
+    from stages.datasets.parallel import merge_paths
+
     run(GenDataConfig(out=out, task=task, kind=kind, split=split, n=n, seed=seed, points=points,
                       big_fraction=big_fraction, workers=workers, shard=shard,
-                      merge=list(shards or []) if merge else [], overwrite=overwrite))
+                      merge=merge_paths(shards, merge, "gen-data"), overwrite=overwrite))

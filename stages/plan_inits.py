@@ -152,11 +152,9 @@ def cli(
     merge: Annotated[bool, typer.Option("--merge", help="Merge the SHARDS into --out.")] = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing output.")] = False,
 ) -> None:
-    if shards and not merge:
-        raise ConfigError("shard paths are taken with --merge only")
-    if merge and not shards:
-        raise ConfigError("--merge needs the shard artifacts, e.g. dex plan-inits --merge shard*.zarr --out all.zarr")
+    from stages.datasets.parallel import merge_paths
+
     run(PlanInitsConfig(out=out, task=task, split=split, n=n, instances=list(instance or []),
                         seed=seed, big=big, model=model, oracle_seg=oracle_seg, proposer=proposer,
                         max_grasps=max_grasps, grasp_seed=grasp_seed, workers=workers, shard=shard,
-                        merge=list(shards or []) if merge else [], overwrite=overwrite))
+                        merge=merge_paths(shards, merge, "plan-inits"), overwrite=overwrite))

@@ -33,6 +33,7 @@ from stages.datasets.views import SceneView
 
 J = TypeVar("J")
 R = TypeVar("R")
+T = TypeVar("T")
 
 MAX_CHUNK = 64  # samples per job: small enough for a smooth progress bar
 
@@ -64,6 +65,39 @@ class Shard:
             raise ConfigError(f"--shard {self.index}/{self.count}: {n} samples cannot fill "
                               f"{self.count} shards; use at most {n} shards")
         return range(self.index * n // self.count, (self.index + 1) * n // self.count)
+
+
+def merge_paths(shards: Sequence[T] | None, merge: bool, command: str) -> list[T]:
+    """The shard paths a ``--merge`` command line names (empty without ``--merge``).
+
+    Raises:
+        ConfigError: paths without ``--merge``, or ``--merge`` without paths.
+    """
+    if shards and not merge:
+        raise ConfigError("shard paths are taken with --merge only")
+    if merge and not shards:
+        raise ConfigError(f"--merge needs the shard artifacts, e.g. dex {command} --merge "
+                          "shard*.zarr --out all.zarr")
+    return list(shards or []) if merge else []
+
+
+def check_coverage(shards: Sequence[tuple[object, int, int]], n: int, unit: str = "samples") -> list[int]:
+    """The order in which shards ``(name, start, stop)`` cover ``[0, n)`` exactly once.
+
+    Raises:
+        ConfigError: a shard overlaps another, or some indices are left out (named).
+    """
+    order = sorted(range(len(shards)), key=lambda i: shards[i][1])
+    expect = 0
+    for i in order:
+        name, start, stop = shards[i]
+        if start != expect:
+            what = "overlaps another shard" if start < expect else f"leaves {unit} {expect}..{start - 1} out"
+            raise ConfigError(f"{name} ({unit} {start}..{stop - 1}) {what}; pass every shard once")
+        expect = stop
+    if expect != n:
+        raise ConfigError(f"the shards hold {unit} 0..{expect - 1} of {n}; pass every shard")
+    return order
 
 
 _VIEW: SceneView | None = None  # this process's current view, kept between chunks

@@ -22,6 +22,7 @@ import numpy as np
 
 from stages.core.artifacts import Artifact, ArtifactWriter, read_artifact
 from stages.core.errors import ConfigError, SchemaMismatchError
+from stages.datasets.parallel import check_coverage
 from stages.datasets.samples import CLASSES_OF_KIND, KINDS, SCHEMA_OF_KIND, DataSpec
 from stages.datasets.views import IGNORE_LABEL
 from stages.sim.objects import GENERATOR_VERSION
@@ -121,16 +122,8 @@ def merge_datasets(
             raise ConfigError(f"{art.path} is a shard of another dataset ({spec}) than "
                               f"{arts[0].path} ({specs[0]}); merge shards of one dataset")
     spec = specs[0]
-    ordered = sorted(arts, key=lambda a: a.meta["sample_range"][0])
-    expect = 0
-    for art in ordered:
-        start, stop = art.meta["sample_range"]
-        if start != expect:
-            what = "overlaps another shard" if start < expect else f"leaves samples {expect}..{start - 1} out"
-            raise ConfigError(f"{art.path} (samples {start}..{stop - 1}) {what}; pass every shard once")
-        expect = stop
-    if expect != spec.n:
-        raise ConfigError(f"the shards hold samples 0..{expect - 1} of {spec.n}; pass every shard")
+    order = check_coverage([(a.path, *a.meta["sample_range"]) for a in arts], spec.n, "samples")
+    ordered = [arts[i] for i in order]
     loaded = [load_arrays(a) for a in ordered]
     arrays = {name: np.concatenate([d[name] for d in loaded]) for name in loaded[0]}
     return write_dataset(out, spec, arrays, stage="gen-data",

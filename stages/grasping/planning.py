@@ -30,7 +30,7 @@ from stages.core.artifacts import Artifact, ArtifactWriter, read_artifact
 from stages.core.errors import ConfigError
 from stages.core.jsonable import to_jsonable
 from stages.core.progress import progress
-from stages.datasets.parallel import MAX_CHUNK, run_jobs
+from stages.datasets.parallel import MAX_CHUNK, check_coverage, run_jobs
 from stages.grasping.hand_map import RejectReason
 from stages.grasping.prior import (
     STEPS,
@@ -41,7 +41,7 @@ from stages.grasping.prior import (
     PriorSettings,
 )
 from stages.sim.layout import check_task
-from stages.sim.objects import N_INSTANCES, check_split
+from stages.sim.objects import N_INSTANCES, check_instances
 
 INITS_SCHEMA = "dex.inits"
 ROW_ARRAYS: dict[str, tuple[str, ...]] = {
@@ -78,14 +78,9 @@ class PlanSpec:
 
     def __post_init__(self) -> None:
         check_task(self.task)
-        check_split(self.split)
+        check_instances(self.split, self.instances)
         if self.n < 1:
             raise ConfigError(f"--n must be at least 1, got {self.n}")
-        count = N_INSTANCES[self.split]
-        bad = [i for i in self.instances if not 0 <= i < count]
-        if bad:
-            raise ConfigError(f"instance {bad[0]} is out of range for the {self.split} split; "
-                              f"expected 0 to {count - 1}")
 
     @property
     def instance_list(self) -> tuple[int, ...]:
@@ -266,16 +261,9 @@ def merge_inits(shards: Sequence[str | os.PathLike[str]], out: str | os.PathLike
         if art.meta["plan"] != first.meta["plan"]:
             raise ConfigError(f"{art.path} is a shard of another plan than {first.path}; merge "
                               "shards of one plan (same task, split, n, seeds and settings)")
-    ordered = sorted(arts, key=lambda a: a.meta["placement_range"][0])
-    expect, n = 0, int(first.meta["n"])
-    for art in ordered:
-        start, stop = art.meta["placement_range"]
-        if start != expect:
-            what = "overlaps another shard" if start < expect else f"leaves placements {expect}..{start - 1} out"
-            raise ConfigError(f"{art.path} (placements {start}..{stop - 1}) {what}; pass every shard once")
-        expect = stop
-    if expect != n:
-        raise ConfigError(f"the shards hold placements 0..{expect - 1} of {n}; pass every shard")
+    n = int(first.meta["n"])
+    order = check_coverage([(a.path, *a.meta["placement_range"]) for a in arts], n, "placements")
+    ordered = [arts[i] for i in order]
     arrays = {name: np.concatenate([a.load(name) for a in ordered]) for name in ROW_ARRAYS}
     rejects = None
     if all("reject_counts" in a.meta for a in ordered):

@@ -21,6 +21,7 @@ from stages.sim.objects.base import (
     ObjectInstance,
     Placement,
     cache_root,
+    check_instances,
     check_split,
 )
 
@@ -41,6 +42,7 @@ __all__ = [
     "ObjectInstance",
     "Placement",
     "cache_root",
+    "check_instances",
     "check_split",
     *_LAZY,
 ]

@@ -24,6 +24,7 @@ Conventions shared by the generated families and PartNet-Mobility folders:
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from stages.core.errors import UnknownNameError
+from stages.core.errors import ConfigError, UnknownNameError
 from stages.sim.layout import BIG_WORKSPACE_SCALE, PLACEMENT_NOISE, ROBOT_BASE_POS
 
 SPLITS: tuple[str, ...] = ("train", "test")
@@ -69,6 +70,16 @@ def check_split(split: str) -> str:
     if split not in SPLITS:
         raise UnknownNameError(f"unknown split {split!r}; expected one of {', '.join(SPLITS)}")
     return split
+
+
+def check_instances(split: str, instances: Sequence[int]) -> tuple[int, ...]:
+    """Return ``instances`` if every one is an index of ``split``, else raise a one-line error."""
+    count = N_INSTANCES[check_split(split)]
+    bad = [i for i in instances if not 0 <= i < count]
+    if bad:
+        raise ConfigError(f"instance {bad[0]} is out of range for the {split} split; "
+                          f"expected 0 to {count - 1}")
+    return tuple(instances)
 
 
 def cache_root() -> Path:
