@@ -55,7 +55,9 @@ LOOK_AT_TARGET: dict[str, tuple[float, float, float]] = {
 # like DexArt's side camera about 1 m away, so the object, the hand and part of the arm are in
 # view; the toilet is larger, so its camera stands farther back. The initial camera looks from in
 # front of the object (away from the robot) and above, at 45 deg, onto the parts a grasp would
-# touch, close enough that the object fills much of the image.
+# touch, close enough that the object fills much of the image. The toilet's looks down more
+# steeply (about 68 deg): from 45 deg the tank hid the lid whenever the toilet was turned side-on
+# (yaw near -pi/2), so no grasp, or one that pinched into the unseen lid, was planned.
 RL_EYE_OFFSET: dict[str, tuple[float, float, float]] = {
     "laptop": (0.10, 0.90, 0.35),
     "faucet": (0.10, 0.90, 0.35),
@@ -66,7 +68,7 @@ INITIAL_EYE_OFFSET: dict[str, tuple[float, float, float]] = {
     "laptop": (0.45, 0.0, 0.45),
     "faucet": (0.45, 0.0, 0.45),
     "bucket": (0.45, 0.0, 0.45),
-    "toilet": (0.65, 0.0, 0.65),
+    "toilet": (0.35, 0.0, 0.85),
 }
 
 # Crop boxes: x from 0.15 m (drops the robot base and the pedestal that raises it for bucket and
