@@ -51,7 +51,10 @@ class AntipodalConfig:
     friction_coef: float = 0.5  # the friction cone's half-angle is atan(friction_coef)
     tube_radius_m: float = 0.004  # how far from the closing line an opposite point may be
     across_radius_m: float = 0.02  # neighbourhood whose principal axes give the across axis
-    hidden_thickness_m: float = 0.015  # least thickness assumed where the part's back is unseen
+    # Least thickness assumed where the part's back is unseen. Lids run 4-12 mm (laptop) and
+    # 12-25 mm (toilet); too thick puts the far finger into the seat or base under a closed lid.
+    # 12 mm was chosen on train placements (bench/grasp.py --split train: 10, 12, 15 mm).
+    hidden_thickness_m: float = 0.012
     finger_clearance_m: float = 0.005  # opening beyond the part on each side
     num_approaches: int = 12  # approach directions swept around each closing axis
     depth_m: float = 0.02  # how far the fingers reach beyond the grasp centre
