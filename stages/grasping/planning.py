@@ -26,10 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from stages.core.artifacts import Artifact, ArtifactWriter, read_artifact
+from stages.core.artifacts import Artifact, read_artifact
 from stages.core.errors import ConfigError
 from stages.core.jsonable import to_jsonable
 from stages.core.progress import progress
+from stages.core.schemas import INITS
 from stages.datasets.parallel import MAX_CHUNK, check_coverage, run_jobs
 from stages.grasping.hand_map import RejectReason
 from stages.grasping.prior import (
@@ -42,15 +43,7 @@ from stages.grasping.prior import (
 )
 from stages.sim.layout import check_task
 from stages.sim.objects import N_INSTANCES, check_instances
-
-INITS_SCHEMA = "dex.inits"
-ROW_ARRAYS: dict[str, tuple[str, ...]] = {
-    "placement": ("init",), "instance": ("init",), "seed": ("init",),
-    "object_xyz": ("init", "xyz"), "object_yaw": ("init",), "palm_pose": ("init", "row", "col"),
-    "grasp_qpos": ("init", "joint"), "pregrasp_qpos": ("init", "joint"),
-    "mgp_qpos": ("init", "joint"), "mgpr_qpos": ("init", "joint"), "hand_type": ("init",),
-    "valid": ("init",),
-}
+from stages.sim.tasks.inits import INIT_ARRAYS, write_inits_rows
 
 
 @dataclass(frozen=True)
@@ -94,11 +87,9 @@ class PlanSpec:
     def identity(self) -> dict[str, Any]:
         """What two shards of one plan share (everything but the indices they cover). Files
         are named by content hash, so the record is the same in any checkout."""
-        from stages.core.artifacts import read_artifact as read
-
         d = to_jsonable(self)
-        d["model"] = None if self.model is None else read(self.model, "dex.model").header["content_hash"]
-        d["prior"]["table_path"] = read(self.prior.table_path, "dex.hand_table").header["content_hash"]
+        d["model"] = None if self.model is None else read_artifact(self.model, "dex.model").header["content_hash"]
+        d["prior"]["table_path"] = read_artifact(self.prior.table_path, "dex.hand_table").header["content_hash"]
         return d
 
 
@@ -200,8 +191,7 @@ def plan_placements(spec: PlanSpec, indices: Sequence[int], workers: int = 1) ->
         i = where[row["placement"]]
         rows[i], plans[i] = row, plan
     done = [r for r in rows if r is not None]
-    arrays = {name: np.stack([np.asarray(r[name]) for r in done]) for name in ROW_ARRAYS}
-    arrays = _typed(arrays)
+    arrays = {name: np.stack([np.asarray(r[name]) for r in done]) for name in INIT_ARRAYS}
     finished = [p for p in plans if p is not None]
     return PlanRows(
         arrays=arrays,
@@ -209,12 +199,6 @@ def plan_placements(spec: PlanSpec, indices: Sequence[int], workers: int = 1) ->
         grasp_counts=np.array([p.grasp_count for p in finished], np.int64),
         seconds={step: np.array([p.seconds[step] for p in finished]) for step in STEPS},
     )
-
-
-def _typed(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    dtypes = {"placement": np.int64, "instance": np.int32, "seed": np.int32, "hand_type": np.int8,
-              "valid": np.bool_}
-    return {name: a.astype(dtypes.get(name, np.float64)) for name, a in arrays.items()}
 
 
 def write_inits(out: str | os.PathLike[str], plan: dict[str, Any], arrays: dict[str, np.ndarray], *,
@@ -226,21 +210,17 @@ def write_inits(out: str | os.PathLike[str], plan: dict[str, Any], arrays: dict[
         plan: :meth:`PlanSpec.identity` of the plan.
         covered: the placement range ``[start, stop)`` the rows hold.
     """
-    with ArtifactWriter(out, schema=INITS_SCHEMA, stage=stage, config=config, inputs=inputs,
-                        overwrite=overwrite) as w:
-        for name, dims in ROW_ARRAYS.items():
-            w.array(name, arrays[name], dims=dims)
-        w.meta.update(
-            task=plan["task"], split=plan["split"], planner="grasp-prior", plan=plan,
-            placement_range=list(covered), n=plan["n"],
-            valid_count=int(arrays["valid"].sum()),
-            hand_type_counts=np.bincount(arrays["hand_type"][arrays["valid"]].astype(np.intp),
-                                         minlength=4).tolist(),
-        )
-        if reject_counts is not None:
-            w.meta["reject_counts"] = {RejectReason(r).name.lower(): int(c)
-                                       for r, c in enumerate(reject_counts)}
-    return read_artifact(out, INITS_SCHEMA)
+    valid = np.asarray(arrays["valid"], bool)
+    chosen_types = np.asarray(arrays["hand_type"])[valid].astype(np.intp)
+    meta: dict[str, Any] = {
+        "task": plan["task"], "split": plan["split"], "planner": "grasp-prior", "plan": plan,
+        "placement_range": list(covered), "n": plan["n"], "valid_count": int(valid.sum()),
+        "hand_type_counts": np.bincount(chosen_types, minlength=4).tolist(),
+    }
+    if reject_counts is not None:
+        meta["reject_counts"] = {RejectReason(r).name.lower(): int(c) for r, c in enumerate(reject_counts)}
+    return write_inits_rows(out, arrays, stage=stage, config=config, meta=meta, inputs=inputs,
+                            overwrite=overwrite)
 
 
 def merge_inits(shards: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str], *,
@@ -252,7 +232,7 @@ def merge_inits(shards: Sequence[str | os.PathLike[str]], out: str | os.PathLike
     """
     if not shards:
         raise ConfigError("--merge needs the shard artifacts to merge, e.g. shard*.zarr")
-    arts = [read_artifact(s, INITS_SCHEMA) for s in shards]
+    arts = [read_artifact(s, INITS.name) for s in shards]
     for art in arts:
         if art.meta.get("planner") != "grasp-prior":
             raise ConfigError(f"{art.path} was not written by dex plan-inits; merge plan-inits shards")
@@ -264,7 +244,7 @@ def merge_inits(shards: Sequence[str | os.PathLike[str]], out: str | os.PathLike
     n = int(first.meta["n"])
     order = check_coverage([(a.path, *a.meta["placement_range"]) for a in arts], n, "placements")
     ordered = [arts[i] for i in order]
-    arrays = {name: np.concatenate([a.load(name) for a in ordered]) for name in ROW_ARRAYS}
+    arrays = {name: np.concatenate([a.load(name) for a in ordered]) for name in INIT_ARRAYS}
     rejects = None
     if all("reject_counts" in a.meta for a in ordered):
         rejects = np.sum([list(a.meta["reject_counts"].values()) for a in ordered], axis=0)

@@ -8,16 +8,21 @@ same seed and refuses a row whose stored placement differs (another workspace, o
 
 from __future__ import annotations
 
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from stages.core.artifacts import read_artifact
+from stages.core.artifacts import Artifact, ArtifactWriter, read_artifact
 from stages.core.errors import ConfigError
+from stages.core.schemas import INITS
 
 QPOS_ARRAY = {"grasp": "grasp_qpos", "mgp": "mgp_qpos", "mgpr": "mgpr_qpos"}
+INIT_ARRAYS: tuple[str, ...] = tuple(INITS.arrays)  # every array of a row, as the schema lists them
 # Placements are recomputed from the seed: only float round-off may differ.
 PLACEMENT_TOLERANCE = 1e-6
 
@@ -79,3 +84,23 @@ class InitialGrasps:
                 "the artifact was planned for another workspace or object set: pass the same "
                 "workspace and objects_dir, or re-plan it with dex plan-inits"
             )
+
+
+def write_inits_rows(
+    out: str | os.PathLike[str],
+    rows: dict[str, NDArray[Any]],
+    *,
+    stage: str,
+    config: Any,
+    meta: dict[str, Any],
+    inputs: Sequence[Artifact] = (),
+    overwrite: bool = False,
+) -> Artifact:
+    """Write rows (one array per name of ``INIT_ARRAYS``) as a ``dex.inits`` artifact, each
+    with the schema's axis names and dtype; ``meta`` must name the ``task`` and ``split``."""
+    with ArtifactWriter(out, schema=INITS.name, stage=stage, config=config, inputs=inputs,
+                        overwrite=overwrite) as w:
+        for name, spec in INITS.arrays.items():
+            w.array(name, np.asarray(rows[name]).astype(spec.dtype), dims=spec.dims)
+        w.meta.update(meta)
+    return read_artifact(out, INITS.name)

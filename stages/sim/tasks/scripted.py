@@ -37,7 +37,6 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from stages.core.artifacts import ArtifactWriter
 from stages.core.errors import ConfigError
 from stages.sim.bullet import p
 from stages.sim.layout import check_task
@@ -51,6 +50,7 @@ from stages.sim.tasks.control import (
     arm_qvel,
     hand_action,
 )
+from stages.sim.tasks.inits import write_inits_rows
 from stages.sim.world import HOME_QPOS, World
 
 logger = logging.getLogger(__name__)
@@ -445,21 +445,21 @@ def write_scripted_inits(task: str, split: str, instances: list[int], seeds: lis
         world.close()
     config = {"task": task, "split": split, "instances": instances, "seeds": seeds, "big": big,
               "planner": "scripted"}
-    with ArtifactWriter(out, schema="dex.inits", stage="scripted-inits", config=config,
-                        overwrite=overwrite) as w:
-        w.array("placement", np.arange(len(rows), dtype=np.int64), ("init",))
-        w.array("instance", np.array([r[0] for r in rows], np.int32), ("init",))
-        w.array("seed", np.array([r[1] for r in rows], np.int32), ("init",))
-        w.array("object_xyz", np.stack([r[2].object_xyz for r in rows]), ("init", "xyz"))
-        w.array("object_yaw", np.array([r[2].object_yaw for r in rows]), ("init",))
-        w.array("palm_pose", np.stack([r[2].palm_pose for r in rows]), ("init", "row", "col"))
-        for name in ("grasp_qpos", "mgp_qpos", "mgpr_qpos"):
-            w.array(name, np.stack([getattr(r[2], name) for r in rows]), ("init", "joint"))
+    plans = [r[2] for r in rows]
+    arrays = {
+        "placement": np.arange(len(rows)),
+        "instance": [r[0] for r in rows],
+        "seed": [r[1] for r in rows],
+        **{name: np.stack([getattr(plan, name) for plan in plans])
+           for name in ("object_xyz", "palm_pose", "grasp_qpos", "mgp_qpos", "mgpr_qpos")},
+        "object_yaw": [plan.object_yaw for plan in plans],
         # The scripted start is itself backed off the part: it is its own pre-grasp.
-        w.array("pregrasp_qpos", np.stack([r[2].grasp_qpos for r in rows]), ("init", "joint"))
-        w.array("hand_type", np.zeros(len(rows), np.int8), ("init",))
-        w.array("valid", np.array([r[2].valid for r in rows]), ("init",))
-        w.meta.update(task=task, split=split)
+        "pregrasp_qpos": np.stack([plan.grasp_qpos for plan in plans]),
+        "hand_type": np.zeros(len(rows)),
+        "valid": [plan.valid for plan in plans],
+    }
+    write_inits_rows(out, arrays, stage="scripted-inits", config=config,
+                     meta={"task": task, "split": split}, overwrite=overwrite)
     valid = sum(r[2].valid for r in rows)
     logger.info("wrote %s: %d scripted grasps (%d valid)", out, len(rows), valid)
     return out
