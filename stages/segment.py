@@ -45,14 +45,7 @@ class SegmentConfig:
 def run(cfg: SegmentConfig) -> Path:
     import numpy as np
 
-    from stages.core.seeding import rng_for
-    from stages.datasets.scenes import (
-        add_functional_mask,
-        functional_mask,
-        oracle_mask,
-        read_scenes,
-    )
-    from stages.nets.artifact import read_model
+    from stages.datasets.scenes import ModelSegmenter, add_functional_mask, oracle_mask, read_scenes
 
     scene = read_scenes(cfg.scenes)
     task = scene.meta["task"]
@@ -67,15 +60,9 @@ def run(cfg: SegmentConfig) -> Path:
         mask_meta = {"source": "oracle"}
     else:
         assert cfg.model is not None
-        net, model_art = read_model(cfg.model, kind="seg")
-        if model_art.meta["task"] != task:
-            raise ConfigError(f"{cfg.model} segments {model_art.meta['task']} objects but "
-                              f"{cfg.scenes} holds {task} scenes; pass a {task} model")
-        chunk = int(model_art.meta["points_per_cloud"])
-        mask = np.stack([
-            functional_mask(net, task, points[k], valid[k], chunk, rng_for("segment", cfg.seed, k))
-            for k in range(len(points))
-        ])
+        segmenter = ModelSegmenter(cfg.model, task, cfg.seed)
+        model_art = segmenter.artifact
+        mask = np.stack([segmenter.mask(task, points[k], valid[k], k) for k in range(len(points))])
         mask_meta = {"source": "model", "model": str(cfg.model),
                      "model_content_hash": model_art.header["content_hash"], "seed": cfg.seed}
     config = {"segment": cfg, "scene_stage": scene.header.get("stage"),

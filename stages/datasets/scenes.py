@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from stages.core.artifacts import Artifact, ArtifactWriter, read_artifact
 from stages.core.errors import ConfigError, OutputExistsError
 from stages.core.progress import progress
+from stages.core.seeding import rng_for
 from stages.datasets.views import SceneView, aim_initial_camera, initial_cloud, seg_input_mask
 from stages.nets.pointnet import PointNetSeg, predict_points
 from stages.sim.cameras import Camera
@@ -220,3 +221,44 @@ def add_functional_mask(
         w.meta.update(scene.meta)
         w.meta["functional_mask"] = mask_meta
     return read_scenes(target)
+
+
+# ---- segmenters: what `dex segment` and the grasp prior (stages.grasping.prior) run -------
+
+Segmenter = Callable[[str, NDArray[np.float32], NDArray[np.int8] | None, int], NDArray[np.bool_]]
+
+
+class OracleSegmenter:
+    """The ground-truth functional part (`dex segment --oracle-seg`)."""
+
+    def __call__(self, task: str, points: NDArray[np.float32], labels: NDArray[np.int8] | None,
+                 index: int) -> NDArray[np.bool_]:
+        if labels is None:
+            raise ConfigError("the oracle segmenter needs ground-truth labels (simulated "
+                              "captures); pass a segmentation model instead")
+        return oracle_mask(labels, np.ones(len(points), bool))
+
+
+class ModelSegmenter:
+    """A `dex train-seg` net (`dex segment --model`): scene ``index``'s sub-clouds are drawn
+    from ``rng_for("segment", seed, index)``, so the stage and the chain give the same mask."""
+
+    def __init__(self, model_path: str | os.PathLike[str], task: str, seed: int = 0) -> None:
+        from stages.nets.artifact import read_model
+
+        self.net, self.artifact = read_model(model_path, kind="seg")
+        if self.artifact.meta["task"] != task:
+            raise ConfigError(f"{model_path} segments {self.artifact.meta['task']} objects, not "
+                              f"{task} ones; pass a {task} model")
+        self.chunk = int(self.artifact.meta["points_per_cloud"])
+        self.seed = seed
+
+    def mask(self, task: str, points: NDArray[np.float32], valid: NDArray[np.bool_],
+             index: int) -> NDArray[np.bool_]:
+        """The functional-part mask of a padded cloud (False off ``valid``)."""
+        return functional_mask(self.net, task, points, valid, self.chunk,
+                               rng_for("segment", self.seed, index))
+
+    def __call__(self, task: str, points: NDArray[np.float32], labels: NDArray[np.int8] | None,
+                 index: int) -> NDArray[np.bool_]:
+        return self.mask(task, points, np.ones(len(points), bool), index)

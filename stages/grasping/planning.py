@@ -32,12 +32,11 @@ from stages.core.jsonable import to_jsonable
 from stages.core.progress import progress
 from stages.core.schemas import INITS
 from stages.datasets.parallel import MAX_CHUNK, check_coverage, run_jobs
+from stages.datasets.scenes import ModelSegmenter, OracleSegmenter
 from stages.grasping.hand_map import RejectReason
 from stages.grasping.prior import (
     STEPS,
     GraspPrior,
-    ModelSegmenter,
-    OracleSegmenter,
     PlannedGrasp,
     PriorSettings,
 )

@@ -14,7 +14,7 @@ open hand does not start inside it.
 
 Example::
 
-    prior = GraspPrior("laptop", PriorSettings(), segmenter=OracleSegmenter())
+    prior = GraspPrior("laptop", PriorSettings(), segmenter=OracleSegmenter())  # datasets.scenes
     plan = prior.plan(capture, index=0)
     plan.grasp_qpos, plan.seconds    # (22,) start joints; seconds per step
 """
@@ -22,14 +22,14 @@ Example::
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from stages.core.seeding import derive_seed, rng_for
+from stages.core.seeding import derive_seed
+from stages.datasets.scenes import Segmenter
 from stages.grasping.collision import HandModel
 from stages.grasping.grasp_array import GraspSet
 from stages.grasping.hand_map import (
@@ -114,45 +114,6 @@ def solve_scene(
     return solve_first_reachable(ik, palm_pose, pregrasp_palm_pose, order, batch)
 
 
-Segmenter = Callable[[str, NDArray[np.float32], NDArray[np.int8] | None, int], NDArray[np.bool_]]
-
-
-class OracleSegmenter:
-    """The ground-truth functional part (`dex segment --oracle-seg`)."""
-
-    def __call__(self, task: str, points: NDArray[np.float32], labels: NDArray[np.int8] | None,
-                 index: int) -> NDArray[np.bool_]:
-        from stages.core.errors import ConfigError
-        from stages.datasets.scenes import oracle_mask
-
-        if labels is None:
-            raise ConfigError("the oracle segmenter needs ground-truth labels (simulated "
-                              "captures); pass a segmentation model instead")
-        return oracle_mask(labels, np.ones(len(points), bool))
-
-
-class ModelSegmenter:
-    """A `dex train-seg` net (`dex segment --model`); sub-clouds drawn as the stage draws them."""
-
-    def __init__(self, model_path: Path, task: str, seed: int = 0) -> None:
-        from stages.core.errors import ConfigError
-        from stages.nets.artifact import read_model
-
-        self.net, art = read_model(model_path, kind="seg")
-        if art.meta["task"] != task:
-            raise ConfigError(f"{model_path} segments {art.meta['task']} objects; pass a {task} model")
-        self.chunk = int(art.meta["points_per_cloud"])
-        self.seed = seed
-        self.content_hash = art.header["content_hash"]
-
-    def __call__(self, task: str, points: NDArray[np.float32], labels: NDArray[np.int8] | None,
-                 index: int) -> NDArray[np.bool_]:
-        from stages.datasets.scenes import functional_mask
-
-        return functional_mask(self.net, task, points, np.ones(len(points), bool), self.chunk,
-                               rng_for("segment", self.seed, index))
-
-
 @dataclass(frozen=True)
 class PlannedGrasp:
     """One placement's grasp prior.
@@ -190,8 +151,8 @@ class GraspPrior:
     Args:
         task: laptop, faucet, bucket or toilet (sets the table height).
         settings: the steps' settings.
-        segmenter: the functional-part segmenter (:class:`ModelSegmenter` or
-            :class:`OracleSegmenter`).
+        segmenter: the functional-part segmenter (:class:`~stages.datasets.scenes.ModelSegmenter` or
+            :class:`~stages.datasets.scenes.OracleSegmenter`).
     """
 
     def __init__(self, task: str, settings: PriorSettings, segmenter: Segmenter) -> None:
