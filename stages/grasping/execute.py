@@ -44,10 +44,10 @@ from stages.core.errors import ConfigError
 from stages.sim.bullet import p
 from stages.sim.objects import ObjectInstance
 from stages.sim.robots.kinematics import FINGERS
-from stages.sim.world import FINGER_GROUP_LINKS, World
+from stages.sim.tasks.control import ARM_DOF, HAND_DOF, damped_least_squares
+from stages.sim.world import World
 
-ARM_DOF = 6
-N_JOINTS = 22
+N_JOINTS = ARM_DOF + HAND_DOF
 FINGER_JOINTS = {finger: slice(ARM_DOF + 4 * i, ARM_DOF + 4 * i + 4) for i, finger in enumerate(FINGERS)}
 # Joint targets stay this far inside the limits (the hand table keeps B as far in).
 LIMIT_MARGIN_RAD = 0.02
@@ -160,23 +160,10 @@ class _ContactReader:
     """Classifies the robot's contact points with the object by robot part and object part."""
 
     def __init__(self, world: World) -> None:
-        robot = world.robot
-        if robot is None:
+        if world.robot is None:
             raise ConfigError("executing a grasp needs a world with the robot (with_robot=True)")
         self.world = world
-        self.group_of = {robot.link_index(name): finger for finger, names in FINGER_GROUP_LINKS.items()
-                         for name in names}
-        self.palm = robot.link_index("palm")
-        self.arm = frozenset(robot.arm_link_indices()) - {-1}
-
-    def part_of(self, link: int) -> str | None:
-        if link in self.group_of:
-            return self.group_of[link]
-        if link == self.palm:
-            return "palm"
-        if link in self.arm:
-            return "arm"
-        return None
+        self.part_of = world.robot_part
 
     def body_normal(self) -> NDArray[np.float64] | None:
         """Unit mean normal (object to robot) of the hand's contacts with the object's body."""
@@ -224,20 +211,6 @@ def _check_qpos(name: str, q: ArrayLike) -> NDArray[np.float64]:
         raise ConfigError(f"{name} must be 22 finite joint values (a valid plan's), got "
                           f"shape {q.shape}" + ("" if q.shape != (N_JOINTS,) else " with NaN"))
     return q
-
-
-def _dls(jacobian: NDArray[np.float64], v: NDArray[np.float64], damping: float) -> NDArray[np.float64]:
-    """Damped least squares: the joint step that best moves a frame by ``v``."""
-    jjt = jacobian @ jacobian.T + damping**2 * np.eye(len(jacobian))
-    return jacobian.T @ np.linalg.solve(jjt, v)
-
-
-def _jacobian(world: World, q: NDArray[np.float64], link: int) -> NDArray[np.float64]:
-    """(3, 22) linear Jacobian of a robot link's origin (robot base axes)."""
-    zeros = [0.0] * N_JOINTS
-    linear, _ = p.calculateJacobian(world.robot.body_id, link, [0.0, 0.0, 0.0],
-                                    [float(v) for v in q], zeros, zeros, physicsClientId=world.client)
-    return np.asarray(linear)
 
 
 def _jaws(hand_type: int | None) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -303,8 +276,8 @@ def execute_grasp(world: World, pregrasp_qpos: ArrayLike, grasp_qpos: ArrayLike,
         if not offset.any():
             return arm
         q = robot.joint_positions()
-        jac = _jacobian(world, q, robot.palm_center_link)[:, :ARM_DOF]
-        return arm + _dls(jac, offset, s.damping)
+        jac = world.link_jacobian(q, robot.palm_center_link)[0][:, :ARM_DOF]
+        return arm + damped_least_squares(jac, offset, s.damping)
 
     # Approach: a straight line in joint space, hand and arm together, then a short settle. A
     # hand that runs into the object's body gives way along the contact normals.
@@ -356,8 +329,8 @@ def execute_grasp(world: World, pregrasp_qpos: ArrayLike, grasp_qpos: ArrayLike,
             if gap < 1e-6:
                 continue
             joints = FINGER_JOINTS[finger]
-            jac = _jacobian(world, q, tip_link[finger])[:, joints]
-            targets[joints] = np.clip(targets[joints] + _dls(jac, direction / gap * step_m, s.damping),
+            jac = world.link_jacobian(q, tip_link[finger])[0][:, joints]
+            targets[joints] = np.clip(targets[joints] + damped_least_squares(jac, direction / gap * step_m, s.damping),
                                       lower[joints], upper[joints])
         on_part, _, _ = control(targets)
         touched |= on_part
@@ -367,8 +340,8 @@ def execute_grasp(world: World, pregrasp_qpos: ArrayLike, grasp_qpos: ArrayLike,
             goal = opposite["plus" if finger in plus else "minus"]
             direction = goal - tip[finger]
             direction /= max(np.linalg.norm(direction), 1e-9)
-            jac = _jacobian(world, q, tip_link[finger])[:, joints]
-            targets[joints] = np.clip(q[joints] + _dls(jac, direction * s.squeeze_m, s.damping),
+            jac = world.link_jacobian(q, tip_link[finger])[0][:, joints]
+            targets[joints] = np.clip(q[joints] + damped_least_squares(jac, direction * s.squeeze_m, s.damping),
                                       lower[joints], upper[joints])
             stopped.add(finger)
 

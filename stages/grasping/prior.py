@@ -44,10 +44,10 @@ from stages.grasping.hand_map import (
 )
 from stages.grasping.ik import ArmIK, GraspIK, solve_first_reachable
 from stages.grasping.proposers import DEFAULT_PROPOSER, GraspScene, get_proposer
+from stages.sim.tasks.control import ARM_DOF, HAND_DOF
 
 STEPS: tuple[str, ...] = ("segment", "propose", "map_collide", "ik", "priors")
-ARM_DOF = 6
-N_JOINTS = 22
+N_JOINTS = ARM_DOF + HAND_DOF
 
 
 @dataclass(frozen=True)

@@ -405,13 +405,29 @@ class World:
         robot = self._require_robot()
         if q is None:
             q, _ = self.joint_state()
+        linear, angular = self.link_jacobian(q, robot.palm_center_link if link is None else link)
+        return np.vstack([linear[:, :6], angular[:, :6]])
+
+    def link_jacobian(self, q: ArrayLike, link: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(3, 22) linear and (3, 22) angular Jacobian of a robot link's origin at joints ``q``
+        (``JOINT_NAMES`` order), robot base axes; columns are every joint, arm then hand."""
+        robot = self._require_robot()
         q = [float(v) for v in np.asarray(q)]
         zeros = [0.0] * len(q)
-        linear, angular = p.calculateJacobian(
-            robot.body_id, robot.palm_center_link if link is None else link, [0.0, 0.0, 0.0], q,
-            zeros, zeros, physicsClientId=self.client,
-        )
-        return np.vstack([np.asarray(linear)[:, :6], np.asarray(angular)[:, :6]])
+        linear, angular = p.calculateJacobian(robot.body_id, link, [0.0, 0.0, 0.0], q, zeros, zeros,
+                                              physicsClientId=self.client)
+        return np.asarray(linear), np.asarray(angular)
+
+    def robot_part(self, link: int) -> str | None:
+        """What robot link ``link`` is: a finger group ("ff", ... as ``FINGER_GROUP_LINKS``),
+        "palm", "arm" (link1 to link6), or None (the base, other hand links)."""
+        if link in self._finger_group_of:
+            return self._finger_group_of[link]
+        if link == self._palm_link:
+            return "palm"
+        if link in self._arm_links:
+            return "arm"
+        return None
 
     def imagined_points(self) -> NDArray[np.float64]:
         """(96, 3) DexArt's imagined hand points now, robot base frame: `Robot.imagined_points`

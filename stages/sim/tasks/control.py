@@ -58,9 +58,15 @@ def arm_qvel(twist: NDArray[np.float64], jacobian: NDArray[np.float64],
         jacobian: (6, 6) palm Jacobian, rows linear then angular.
         cfg: damping and velocity limit.
     """
-    jjt = jacobian @ jacobian.T + cfg.damping**2 * np.eye(6)
-    qvel = jacobian.T @ np.linalg.solve(jjt, twist)
+    qvel = damped_least_squares(jacobian, twist, cfg.damping)
     return np.clip(qvel, -cfg.max_arm_qvel_radps, cfg.max_arm_qvel_radps)
+
+
+def damped_least_squares(jacobian: NDArray[np.float64], v: NDArray[np.float64],
+                         damping: float) -> NDArray[np.float64]:
+    """The joint step that best moves a frame by ``v``: J^T (J J^T + damping^2 I)^-1 v."""
+    jjt = jacobian @ jacobian.T + damping**2 * np.eye(len(jacobian))
+    return jacobian.T @ np.linalg.solve(jjt, v)
 
 
 def hand_targets(action: NDArray[np.float64], lower: ArrayLike, upper: ArrayLike) -> NDArray[np.float64]:
