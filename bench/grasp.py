@@ -13,7 +13,9 @@ A grasp counts when at least two finger groups (index, middle, ring, thumb) touc
 part at the end. Goal: >= 90 % of all placements per task and proposer. For reference the table
 also counts DexArt's "grasped" rule of the task at the end (palm within 0.2 m of the goal point,
 0.1 m for the toilet; three groups for the bucket; the palm on the part for laptop and faucet),
-which the policy, not the grasp, must meet.
+which the policy, not the grasp, must meet. "arm in scene" counts the planned grasps whose arm
+(link2 to link6) is inside the object, table or pedestal by pybullet at the pre-grasp or the grasp; "arm dropped"
+the reachable candidates the plan passed over because the arm touched the scene cloud.
 
 Then the seconds of each step of one placement, from cloud to joint angles (segment -> propose
 -> map_collide -> ik; the MGP/MGPR start states, "priors", are left out), median and 90th
@@ -61,6 +63,8 @@ class Outcome:
     planned: int = 0
     grasped: int = 0
     env_grasped: int = 0  # DexArt's "grasped" rule of the task at the end of the execution
+    arm_inside: int = 0  # planned grasps whose arm is inside the object/table at the pre-grasp or grasp
+    arm_collisions: int = 0  # reachable candidates the plan dropped for the arm touching the cloud
     seconds: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in (*CHAIN, "total")})
     capture_s: list[float] = field(default_factory=list)
     execute_s: list[float] = field(default_factory=list)
@@ -95,7 +99,8 @@ def _miss(row: dict, plan, result: GraspExecution | None) -> str:
                f"{plan.grasp_count} two-finger grasps)"
     return (f"{where}: hand type {plan.hand_type}, groups {','.join(result.finger_groups) or '-'} "
             f"(touched {','.join(result.touched_groups) or '-'}), clearance at pre-grasp "
-            f"{result.pregrasp_clearance_m * 1e3:.1f} mm / grasp {result.grasp_clearance_m * 1e3:.1f} mm, "
+            f"{result.pregrasp_clearance_m * 1e3:.1f} mm / grasp {result.grasp_clearance_m * 1e3:.1f} mm "
+            f"(arm {result.arm_clearance_m * 1e3:.1f} mm), "
             f"approach hit {','.join(result.approach_contacts) or '-'}"
             f"{' (body)' if result.approach_body_contact else ''}, part moved {result.part_moved:.2f}")
 
@@ -118,6 +123,7 @@ def bench(task: str, proposer: str, n: int, split: str, model: Path | None) -> O
                 out.capture_s.append(wall - sum(plan.seconds.values()))
             built = instance
             out.placements += 1
+            out.arm_collisions += plan.arm_collisions
             chain = [plan.seconds[s] for s in CHAIN]
             for step, value in zip(CHAIN, chain, strict=True):
                 out.seconds[step].append(value)
@@ -134,6 +140,7 @@ def bench(task: str, proposer: str, n: int, split: str, model: Path | None) -> O
             result = execute_grasp(world, plan.pregrasp_qpos, plan.grasp_qpos, plan.hand_type)
             out.execute_s.append(time.perf_counter() - start)
             out.env_grasped += dexart_grasped(task, result)
+            out.arm_inside += result.arm_clearance_m < 0
             if result.grasped:
                 out.grasped += 1
             else:
@@ -181,7 +188,8 @@ def main() -> None:
                     print(f"  miss {task} {proposer}: {line}")
     print()
     print(f"{'task':7s} {'proposer':16s} {'segmenter':19s} {'placed':>6s} {'planned':>11s} "
-          f"{'grasped >= 2 groups':>20s} {'of planned':>10s} {'DexArt rule':>11s} {'exec ms':>7s}")
+          f"{'grasped >= 2 groups':>20s} {'of planned':>10s} {'DexArt rule':>11s} {'exec ms':>7s} "
+          f"{'arm in scene':>12s} {'arm dropped':>11s}")
     for o in outcomes:
         share = o.grasped / max(o.placements, 1)
         of_planned = o.grasped / max(o.planned, 1)
@@ -190,7 +198,8 @@ def main() -> None:
         print(f"{o.task:7s} {o.proposer:16s} {o.segmenter:19s} {o.placements:6d} "
               f"{o.planned:4d} ({o.planned / max(o.placements, 1):4.0%}) "
               f"{o.grasped:6d} ({share:4.0%}) {mark:4s} {of_planned:10.0%} "
-              f"{o.env_grasped:4d} ({o.env_grasped / max(o.placements, 1):4.0%}) {exec_ms:7.0f}")
+              f"{o.env_grasped:4d} ({o.env_grasped / max(o.placements, 1):4.0%}) {exec_ms:7.0f} "
+              f"{o.arm_inside:12d} {o.arm_collisions:11d}")
     print()
     print("ms per placement, median/p90 over all placements (capture apart)")
     print(f"{'task':7s} {'proposer':16s} " + " ".join(f"{s:>11s}" for s in (*CHAIN, "total"))

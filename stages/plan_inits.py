@@ -115,7 +115,8 @@ def run(cfg: PlanInitsConfig) -> Path:
             inputs.append(read_artifact(spec.model, "dex.model"))
         art = write_inits(cfg.out, spec.identity(), rows.arrays, stage="plan-inits", config=cfg,
                           covered=(indices.start, indices.stop), inputs=inputs,
-                          reject_counts=rows.reject_counts, overwrite=cfg.overwrite)
+                          reject_counts=rows.reject_counts, arm_collisions=rows.arm_collisions,
+                          overwrite=cfg.overwrite)
         per_step = ", ".join(f"{s} {np.median(rows.seconds[s]):.3f}" for s in STEPS)
         total = np.median(sum(rows.seconds[s] for s in STEPS))
         timing = f"; median s per placement: {per_step} (total {total:.3f}, capture excluded)"
@@ -128,7 +129,8 @@ def run(cfg: PlanInitsConfig) -> Path:
         f"wrote {cfg.out}: {m['task']} {m['split']}, placements {start}..{stop - 1} of {m['n']}; "
         f"grasp planned for {valid}/{n_rows} ({valid / max(n_rows, 1):.1%}); hand types "
         f"{dict(zip(('wrap', 'pinch', 'tripod', 'hook'), m['hand_type_counts'], strict=True))}; "
-        f"candidates rejected: {reject_text or 'n/a'}{timing}"
+        f"candidates rejected: {reject_text or 'n/a'}; reachable but the arm touched the scene: "
+        f"{m.get('arm_collisions', 'n/a')}{timing}"
     )
     return cfg.out
 

@@ -2,20 +2,24 @@
 
 Example:
 
-    dex solve-ik dexgrasps.zarr --out ik.zarr
+    dex solve-ik dexgrasps.zarr --scene scene.zarr --out ik.zarr
 
-Reads a `dex.dexgrasps` artifact (`dex map-grasps`). Per scene, the kept candidates
+Reads a `dex.dexgrasps` artifact (`dex map-grasps`) and the `dex.scenes` artifact it was mapped
+on. Per scene, the kept candidates
 (`reject_reason` 0) are tried closest to the camera first, `--batch` at a time: batched
 pytorch-kinematics IK (float64, damped least squares, several seeds per round, fresh seeds for
 the unsolved in each of `--rounds` rounds, within the joint limits) puts the palm frame
 (`palm_center`, as `palm_pose` names it) on the grasp pose; the pre-grasp is then solved from
-the grasp's solution. The first candidate with both wins. The hand joints are the candidate's B
+the grasp's solution. The first candidate with both whose arm (the xArm links' convex collision
+meshes, grown by `--arm-margin`) holds no point of the scene's cloud at the grasp and at the
+pre-grasp wins; map-grasps has already checked the hand. The hand joints are the candidate's B
 (grasp) and its opened pre-shape (pre-grasp).
 
 Writes a `dex.ik` artifact: per scene `grasp_qpos` and `pregrasp_qpos` (22: xArm joint1..6,
 then Allegro ff, mf, rf, th j0..j3; NaN where none was reachable), `success`, `candidate` (the
 dexgrasps candidate solved, -1 none) and the grasp's `position_error_m` and `rotation_error_rad`
-by forward kinematics. Prints how many scenes were solved and the time per scene.
+by forward kinematics; meta `arm_collisions` counts per scene the reachable candidates dropped
+for the arm. Prints how many scenes were solved and the time per scene.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from stages.core.errors import ConfigError, OutputExistsError
 @dataclass
 class SolveIKConfig:
     dexgrasps: Path  # the dex.dexgrasps artifact
+    scene: Path  # the dex.scenes artifact the grasps were mapped on (its cloud checks the arm)
     out: Path  # the dex.ik artifact to write
     batch: int = 8  # candidates per batched IK solve
     # Seed rounds per solve. An unreachable candidate costs every round; on the scenes measured,
@@ -41,12 +46,15 @@ class SolveIKConfig:
     rounds: int = 2
     seeds_per_round: int = 8  # IK seeds per target and round
     seed: int = 0  # root of the random IK seeds
+    arm_margin: float = 0.005  # a cloud point this close to the arm's collision meshes collides
     overwrite: bool = False  # replace an existing artifact
 
     def __post_init__(self) -> None:
         for name in ("batch", "rounds", "seeds_per_round"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
+        if self.arm_margin < 0:
+            raise ConfigError(f"--arm-margin must be at least 0, got {self.arm_margin}")
         if self.out.exists() and not self.overwrite:
             raise OutputExistsError(f"{self.out} exists; pass --overwrite to replace it")
 
@@ -64,6 +72,11 @@ def run(cfg: SolveIKConfig) -> Path:
     pregrasp_palm_pose, pregrasp_hand_qpos = art.load("pregrasp_palm_pose"), art.load("pregrasp_hand_qpos")
     reject_reason, camera_distance = art.load("reject_reason"), art.load("camera_distance_m")
     n_scenes = len(palm_pose)
+    scenes = read_artifact(cfg.scene, "dex.scenes")
+    points, valid = scenes.load("points"), scenes.load("valid")
+    if len(points) != n_scenes:
+        raise ConfigError(f"{cfg.dexgrasps} has {n_scenes} scenes but {cfg.scene} has "
+                          f"{len(points)}; pass the scene artifact the grasps were mapped on")
     ik = ArmIK(seeds_per_round=cfg.seeds_per_round, rounds=cfg.rounds, seed=cfg.seed)
     grasp_qpos = np.full((n_scenes, 22), np.nan)
     pregrasp_qpos = np.full((n_scenes, 22), np.nan)
@@ -72,11 +85,13 @@ def run(cfg: SolveIKConfig) -> Path:
     rotation_error = np.full(n_scenes, np.nan)
     seconds = np.zeros(n_scenes)
     tried = np.zeros(n_scenes, np.int32)
+    arm_collisions = np.zeros(n_scenes, np.int32)
     for i in range(n_scenes):
         start = time.perf_counter()
         result = solve_scene(ik, palm_pose[i], pregrasp_palm_pose[i], reject_reason[i],
-                             camera_distance[i], cfg.batch)
+                             camera_distance[i], points[i][valid[i]], cfg.batch, cfg.arm_margin)
         seconds[i], tried[i] = time.perf_counter() - start, result.tried
+        arm_collisions[i] = result.arm_collisions
         if result.candidate < 0:
             continue
         c = result.candidate
@@ -86,7 +101,7 @@ def run(cfg: SolveIKConfig) -> Path:
         position_error[i], rotation_error[i] = result.position_error_m, result.rotation_error_rad
 
     success = candidate >= 0
-    with ArtifactWriter(cfg.out, schema="dex.ik", stage="solve-ik", config=cfg, inputs=[art],
+    with ArtifactWriter(cfg.out, schema="dex.ik", stage="solve-ik", config=cfg, inputs=[art, scenes],
                         overwrite=cfg.overwrite) as w:
         w.array("grasp_qpos", grasp_qpos, dims=("scene", "joint"))
         w.array("pregrasp_qpos", pregrasp_qpos, dims=("scene", "joint"))
@@ -99,24 +114,30 @@ def run(cfg: SolveIKConfig) -> Path:
             "split": art.meta.get("split"),
             "palm_frame": "palm_center",
             "candidates_tried": tried.tolist(),
+            "arm_collisions": arm_collisions.tolist(),
             "seconds_per_scene": seconds.tolist(),
         })
     errors = (f"; grasp error max {1000 * np.nanmax(position_error):.3f} mm, "
               f"{np.degrees(np.nanmax(rotation_error)):.3f} deg" if success.any() else "")
     typer.echo(
         f"wrote {cfg.out}: {int(success.sum())}/{n_scenes} scenes reachable"
-        f"{errors}; IK {np.median(seconds):.3f} s per scene (median, max {seconds.max():.3f} s)"
+        f"{errors}; {int(arm_collisions.sum())} reachable candidates dropped for the arm touching "
+        f"the scene; IK {np.median(seconds):.3f} s per scene (median, max {seconds.max():.3f} s)"
     )
     return cfg.out
 
 
 def cli(
     dexgrasps: Annotated[Path, typer.Argument(help="dex.dexgrasps artifact (dex map-grasps).")],
+    scene: Annotated[Path, typer.Option(help="dex.scenes artifact the grasps were mapped on; its "
+                                               "cloud is checked against the arm.")],
     out: Annotated[Path, typer.Option(help="dex.ik artifact to write.")],
     batch: Annotated[int, typer.Option(help="Candidates per batched IK solve.")] = 8,
     rounds: Annotated[int, typer.Option(help="IK seed rounds per solve.")] = 2,
     seeds_per_round: Annotated[int, typer.Option(help="IK seeds per target and round.")] = 8,
     seed: Annotated[int, typer.Option(help="Root of the random IK seeds.")] = 0,
+    arm_margin: Annotated[float, typer.Option(help="Metres: a cloud point this close to the arm's "
+                                                   "collision meshes is a collision.")] = 0.005,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing artifact.")] = False,
 ) -> None:
-    run(SolveIKConfig(dexgrasps, out, batch, rounds, seeds_per_round, seed, overwrite))
+    run(SolveIKConfig(dexgrasps, scene, out, batch, rounds, seeds_per_round, seed, arm_margin, overwrite))

@@ -125,7 +125,7 @@ IK = register_schema(
     Schema(
         name="dex.ik",
         version=1,
-        producer="dex solve-ik DEXGRASPS.zarr --out OUT.zarr",
+        producer="dex solve-ik DEXGRASPS.zarr --scene SCENE.zarr --out OUT.zarr",
         arrays={
             "grasp_qpos": ArraySpec(("scene", "joint"), "float64"),  # 22: arm + hand B
             "pregrasp_qpos": ArraySpec(("scene", "joint"), "float64"),  # collision-free approach

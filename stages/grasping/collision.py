@@ -25,6 +25,7 @@ Example:
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -40,6 +41,7 @@ from scipy.spatial.transform import Rotation
 
 from stages.core.errors import SimulationError
 from stages.sim.robots.kinematics import (
+    ARM_LINK_NAMES,
     FINGERS,
     HAND_JOINT_NAMES,
     PALM_CENTER_LINK,
@@ -290,4 +292,110 @@ class CloudCollisionChecker:
                 if fcl.collide(obj, self._cloud, self._request, fcl.CollisionResult()) > 0:
                     hits[k] = True
                     break
+        return hits
+
+
+@dataclass(frozen=True)
+class ConvexPiece:
+    """One convex collision piece of an arm link, as half-spaces in its link frame.
+
+    Attributes:
+        link: the URDF link carrying it.
+        equations: (F, 4) outward face planes ``n . x + d`` (negative inside), link frame.
+        centre: (3,) the centre of its vertices' bounding sphere, link frame.
+        radius: that sphere's radius.
+    """
+
+    link: str
+    equations: NDArray[np.float64]
+    centre: NDArray[np.float64]
+    radius: float
+
+
+def _obj_pieces(path: Path) -> list[NDArray[np.float64]]:
+    """The vertex sets of the objects (``o`` groups) of a Wavefront file, one per convex piece."""
+    pieces: list[list[list[float]]] = []
+    for line in path.read_text().splitlines():
+        if line.startswith("o ") or (line.startswith("v ") and not pieces):
+            pieces.append([])
+        if line.startswith("v "):
+            pieces[-1].append([float(v) for v in line.split()[1:4]])
+    return [np.asarray(p) for p in pieces if len(p) >= 4]
+
+
+# The arm links checked against a scene: link_base and link1 sit on the table or pedestal and only
+# turn about the base's vertical axis, so what a cloud holds inside them is the robot's own base or
+# the surface it stands on (the world disables their collisions with it for the same reason).
+ARM_CHECKED_LINKS: tuple[str, ...] = ARM_LINK_NAMES[2:]
+
+
+@functools.cache
+def arm_collision_pieces(urdf_path: Path = ROBOT_URDF,
+                         links: tuple[str, ...] = ARM_CHECKED_LINKS) -> tuple[ConvexPiece, ...]:
+    """The collision geometry of the arm ``links``: the convex (V-HACD) pieces of their meshes.
+
+    The URDF names the meshes as ``package://xarm_description/...``, found in the installed
+    pybullet_data; each ``o`` object of a mesh file is one convex piece (as pybullet reads it).
+    """
+    from scipy.spatial import ConvexHull
+
+    from stages.sim.robots.xarm_allegro import xarm_mesh_path
+
+    by_name = {link.get("name"): link for link in read_urdf(urdf_path).iter("link")}
+    pieces = []
+    for name in links:
+        for collision in by_name[name].findall("collision"):
+            mesh = collision.find("geometry/mesh")
+            if mesh is None:
+                raise ValueError(f"{urdf_path}: arm link {name} has no collision mesh")
+            origin = _origin(collision.find("origin"))
+            scale = np.array([float(v) for v in mesh.get("scale", "1 1 1").split()])
+            for vertices in _obj_pieces(xarm_mesh_path(mesh.get("filename"))):
+                v = (vertices * scale) @ origin[:3, :3].T + origin[:3, 3]
+                hull = ConvexHull(v)
+                lo, hi = v.min(axis=0), v.max(axis=0)
+                centre = (lo + hi) / 2
+                radius = float(np.max(np.linalg.norm(v - centre, axis=1)))
+                pieces.append(ConvexPiece(name, hull.equations.copy(), centre, radius))
+    return tuple(pieces)
+
+
+class ArmCloudChecker:
+    """Does the arm, posed by its link frames, hold any point of a scene cloud?
+
+    The convex pieces of link2 to link6 (:func:`arm_collision_pieces`) are grown by ``margin_m``; a cloud point
+    (voxel-downsampled) inside a grown piece is a collision. Points are looked up per piece in a
+    k-d tree ball around the piece, so a pose costs a few small half-space tests.
+
+    Args:
+        points: (N, 3) the scene cloud, robot base frame.
+        margin_m: how far outside the arm's collision meshes a point still counts as touching.
+        voxel_m: voxel side of the downsampling (0 keeps every point).
+    """
+
+    def __init__(self, points: NDArray[np.floating], margin_m: float = 0.005,
+                 voxel_m: float = 0.004) -> None:
+        from scipy.spatial import cKDTree
+
+        self.pieces = arm_collision_pieces()
+        self.margin_m = margin_m
+        self.points = voxel_downsample(points, voxel_m) if voxel_m > 0 else np.asarray(points, float)
+        self._tree = cKDTree(self.points) if len(self.points) else None
+
+    def collides(self, link_poses: dict[str, NDArray[np.float64]]) -> NDArray[np.bool_]:
+        """(K,) True where the arm at ``link_poses`` (link name -> (K, 4, 4), robot base frame)
+        holds a cloud point."""
+        n = len(next(iter(link_poses.values())))
+        hits = np.zeros(n, dtype=bool)
+        if self._tree is None:
+            return hits
+        for piece in self.pieces:
+            poses = link_poses[piece.link]
+            centres = poses[:, :3, :3] @ piece.centre + poses[:, :3, 3]
+            for k, near in enumerate(self._tree.query_ball_point(centres, piece.radius + self.margin_m)):
+                if hits[k] or not near:
+                    continue
+                local = (self.points[near] - poses[k, :3, 3]) @ poses[k, :3, :3]
+                signed = local @ piece.equations[:, :3].T + piece.equations[:, 3]
+                hits[k] = bool(np.any(np.all(signed < self.margin_m, axis=1)))
         return hits

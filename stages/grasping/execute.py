@@ -109,6 +109,7 @@ class GraspExecution:
         pregrasp_clearance_m: the robot's closest distance to the object at the pre-grasp
             (negative: it starts inside it).
         grasp_clearance_m: the same with the robot placed at the planned grasp.
+        arm_clearance_m: :func:`arm_clearance` at the pre-grasp or the grasp, whichever is less.
         palm_error_m: palm_center's distance from its planned place at the end of the approach.
         palm_to_goal_m: palm_center's distance from the goal point (the part's red ball) at the end.
         part_moved: how far the functional joint moved (rad, or m for a prismatic joint).
@@ -126,6 +127,7 @@ class GraspExecution:
     approach_body_contact: bool
     pregrasp_clearance_m: float
     grasp_clearance_m: float
+    arm_clearance_m: float
     palm_error_m: float
     palm_to_goal_m: float
     part_moved: float
@@ -201,6 +203,16 @@ def robot_clearance(world: World, within_m: float = 0.05) -> float:
     return min((h[8] for h in hits), default=within_m)
 
 
+def arm_clearance(world: World, within_m: float = 0.05) -> float:
+    """The closest distance of the arm's moving links (link2 to link6; link_base and link1 sit on
+    the table or pedestal) to the object, the table and the pedestal now, up to ``within_m``."""
+    robot = world.robot
+    hits = [h for link in robot.arm_link_indices()[2:] for body in (world.object_id, *world.static_ids)
+            for h in p.getClosestPoints(robot.body_id, body, within_m, linkIndexA=link,
+                                        physicsClientId=world.client)]
+    return min((h[8] for h in hits), default=within_m)
+
+
 def _ordered(groups: set[str]) -> tuple[str, ...]:
     return tuple(f for f in FINGERS if f in groups)
 
@@ -253,9 +265,11 @@ def execute_grasp(world: World, pregrasp_qpos: ArrayLike, grasp_qpos: ArrayLike,
     # Where the grasp puts the robot, and how clear of the object it is there and at the start.
     robot.reset_joints(grasp)
     grasp_clearance = robot_clearance(world)
+    arm_clear = arm_clearance(world)
     planned_palm = world.hand_frames().palm_pos
     robot.reset_joints(pre)
     pregrasp_clearance = robot_clearance(world)
+    arm_clear = min(arm_clear, arm_clearance(world))
     world.refresh_contacts()
     part0 = world.functional_q()
     pos0, quat0 = world.object_pose()
@@ -359,6 +373,7 @@ def execute_grasp(world: World, pregrasp_qpos: ArrayLike, grasp_qpos: ArrayLike,
         approach_body_contact=approach_body,
         pregrasp_clearance_m=float(pregrasp_clearance),
         grasp_clearance_m=float(grasp_clearance),
+        arm_clearance_m=float(arm_clear),
         palm_error_m=palm_error,
         palm_to_goal_m=palm_to_goal,
         part_moved=abs(world.functional_q() - part0),

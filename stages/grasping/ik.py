@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytorch_kinematics as pk
@@ -36,6 +37,9 @@ from stages.sim.robots.kinematics import (
     ROBOT_URDF,
     urdf_bytes_for_pk,
 )
+
+if TYPE_CHECKING:
+    from stages.grasping.collision import ArmCloudChecker
 
 log = logging.getLogger(__name__)
 
@@ -112,6 +116,13 @@ class ArmIK:
         """(N, 4, 4) palm poses of arm joints (N, 6)."""
         q = torch.as_tensor(np.asarray(qpos, dtype=np.float64))
         return self.chain.forward_kinematics(q).get_matrix().numpy()
+
+    def link_poses(self, qpos: NDArray[np.floating]) -> dict[str, NDArray[np.float64]]:
+        """Every frame of the arm chain (``link_base`` .. ``link6``, ``palm``, ``palm_center``) as
+        (N, 4, 4) robot-base poses for arm joints (N, 6)."""
+        q = torch.as_tensor(np.asarray(qpos, dtype=np.float64))
+        frames = self.chain.forward_kinematics(q, end_only=False)
+        return {name: frame.get_matrix().numpy() for name, frame in frames.items()}
 
     def _seeds(self, n: int, round_index: int, extra: NDArray[np.float64] | None) -> NDArray[np.float64]:
         """(n, seeds_per_round, 6): the fixed seeds and ``extra`` first in round 0, then random."""
@@ -198,6 +209,7 @@ class GraspIK:
         position_error_m: the grasp's palm position error.
         rotation_error_rad: the grasp's palm rotation error.
         tried: candidates tried.
+        arm_collisions: candidates reached whose arm touched the scene at the grasp or pre-grasp.
     """
 
     candidate: int
@@ -206,6 +218,7 @@ class GraspIK:
     position_error_m: float
     rotation_error_rad: float
     tried: int
+    arm_collisions: int = 0
 
 
 def solve_first_reachable(
@@ -214,8 +227,10 @@ def solve_first_reachable(
     pregrasp_palm_pose: NDArray[np.floating],
     order: NDArray[np.integer],
     batch: int = 8,
+    arm_check: ArmCloudChecker | None = None,
 ) -> GraspIK:
-    """Try candidates in rank order until the grasp and its pre-grasp are both reachable.
+    """Try candidates in rank order until the grasp and its pre-grasp are both reachable (and,
+    with ``arm_check``, the arm at both is clear of the scene cloud).
 
     Candidates are solved ``batch`` at a time (one batched solve each), so a scene whose best
     candidate is reachable costs one small solve.
@@ -226,12 +241,14 @@ def solve_first_reachable(
         pregrasp_palm_pose: (K, 4, 4) their pre-grasp palm poses.
         order: candidate indices, best first.
         batch: candidates per solve.
+        arm_check: the scene cloud's arm checker; None checks no arm collisions.
 
     Returns:
         The first candidate in ``order`` with both solutions, or ``candidate`` -1.
     """
     none = np.full(6, np.nan)
     order = np.asarray(order, dtype=np.intp)
+    collisions = 0
     for start in range(0, len(order), batch):
         chunk = order[start : start + batch]
         grasp = ik.solve(palm_pose[chunk])
@@ -241,10 +258,15 @@ def solve_first_reachable(
         # The pre-grasp seeds from (and stays near) its grasp's solution: a short approach.
         pregrasp = ik.solve(pregrasp_palm_pose[chunk[reached]], reference=grasp.qpos[reached])
         both = reached[pregrasp.success]
+        both_k = np.flatnonzero(pregrasp.success)  # rows of ``pregrasp`` for ``both``
+        if arm_check is not None and len(both):
+            clear = ~(arm_check.collides(ik.link_poses(grasp.qpos[both]))
+                      | arm_check.collides(ik.link_poses(pregrasp.qpos[both_k])))
+            collisions += int((~clear).sum())
+            both, both_k = both[clear], both_k[clear]
         if len(both) == 0:
             continue
-        j = both[0]
-        k = int(np.flatnonzero(reached == j)[0])
+        j, k = both[0], both_k[0]
         return GraspIK(int(chunk[j]), grasp.qpos[j], pregrasp.qpos[k], float(grasp.position_error_m[j]),
-                       float(grasp.rotation_error_rad[j]), start + j + 1)
-    return GraspIK(-1, none, none, float("nan"), float("nan"), len(order))
+                       float(grasp.rotation_error_rad[j]), start + j + 1, collisions)
+    return GraspIK(-1, none, none, float("nan"), float("nan"), len(order), collisions)

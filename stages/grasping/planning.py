@@ -172,6 +172,7 @@ class PlanRows:
 
     arrays: dict[str, np.ndarray]
     reject_counts: np.ndarray  # (len(RejectReason),) over all placements
+    arm_collisions: int  # reachable candidates dropped for the arm touching the scene, all placements
     grasp_counts: np.ndarray  # (n,) two-finger grasps proposed
     seconds: dict[str, np.ndarray]  # step -> (n,)
 
@@ -195,6 +196,7 @@ def plan_placements(spec: PlanSpec, indices: Sequence[int], workers: int = 1) ->
     return PlanRows(
         arrays=arrays,
         reject_counts=np.sum([p.reject_counts for p in finished], axis=0).astype(np.int64),
+        arm_collisions=int(sum(p.arm_collisions for p in finished)),
         grasp_counts=np.array([p.grasp_count for p in finished], np.int64),
         seconds={step: np.array([p.seconds[step] for p in finished]) for step in STEPS},
     )
@@ -202,7 +204,8 @@ def plan_placements(spec: PlanSpec, indices: Sequence[int], workers: int = 1) ->
 
 def write_inits(out: str | os.PathLike[str], plan: dict[str, Any], arrays: dict[str, np.ndarray], *,
                 stage: str, config: Any, covered: tuple[int, int], inputs: Sequence[Artifact] = (),
-                reject_counts: np.ndarray | None = None, overwrite: bool = False) -> Artifact:
+                reject_counts: np.ndarray | None = None, arm_collisions: int | None = None,
+                overwrite: bool = False) -> Artifact:
     """Write planned rows as a ``dex.inits`` artifact.
 
     Args:
@@ -218,6 +221,8 @@ def write_inits(out: str | os.PathLike[str], plan: dict[str, Any], arrays: dict[
     }
     if reject_counts is not None:
         meta["reject_counts"] = {RejectReason(r).name.lower(): int(c) for r, c in enumerate(reject_counts)}
+    if arm_collisions is not None:
+        meta["arm_collisions"] = int(arm_collisions)
     return write_inits_rows(out, arrays, stage=stage, config=config, meta=meta, inputs=inputs,
                             overwrite=overwrite)
 
@@ -247,5 +252,8 @@ def merge_inits(shards: Sequence[str | os.PathLike[str]], out: str | os.PathLike
     rejects = None
     if all("reject_counts" in a.meta for a in ordered):
         rejects = np.sum([list(a.meta["reject_counts"].values()) for a in ordered], axis=0)
+    arm = None
+    if all("arm_collisions" in a.meta for a in ordered):
+        arm = sum(int(a.meta["arm_collisions"]) for a in ordered)
     return write_inits(out, first.meta["plan"], arrays, stage="plan-inits", config=config, covered=(0, n),
-                       inputs=ordered, reject_counts=rejects, overwrite=overwrite)
+                       inputs=ordered, reject_counts=rejects, arm_collisions=arm, overwrite=overwrite)

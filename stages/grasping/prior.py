@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from stages.core.seeding import derive_seed
 from stages.datasets.scenes import Segmenter
-from stages.grasping.collision import HandModel
+from stages.grasping.collision import ArmCloudChecker, HandModel
 from stages.grasping.grasp_array import GraspSet
 from stages.grasping.hand_map import (
     DEFAULT_TABLE_PATH,
@@ -68,6 +68,9 @@ class IKSettings:
     rounds: int = 2  # seed rounds per solve
     seeds_per_round: int = 8  # seeds per target and round
     seed: int = 0  # root of the random IK seeds
+    # A cloud point within this of the arm's collision meshes (at the grasp or the pre-grasp)
+    # rules the candidate out; the hand is checked by map-grasps.
+    arm_margin_m: float = 0.005
 
 
 @dataclass(frozen=True)
@@ -105,13 +108,16 @@ def solve_scene(
     pregrasp_palm_pose: NDArray[np.floating],
     reject_reason: NDArray[np.integer],
     camera_distance_m: NDArray[np.floating],
+    cloud: NDArray[np.floating],
     batch: int = 8,
+    arm_margin_m: float = 0.005,
 ) -> GraspIK:
     """IK for the kept candidates of one scene, closest to the camera first, until one is
-    reachable with its pre-grasp."""
+    reachable with its pre-grasp and the arm at both is clear of the scene ``cloud``."""
     kept = np.flatnonzero(np.asarray(reject_reason) == RejectReason.NONE)
     order = kept[np.argsort(np.asarray(camera_distance_m)[kept], kind="stable")]
-    return solve_first_reachable(ik, palm_pose, pregrasp_palm_pose, order, batch)
+    arm_check = ArmCloudChecker(cloud, margin_m=arm_margin_m) if len(order) else None
+    return solve_first_reachable(ik, palm_pose, pregrasp_palm_pose, order, batch, arm_check)
 
 
 @dataclass(frozen=True)
@@ -128,6 +134,7 @@ class PlannedGrasp:
         mgpr_qpos: (22,) MGPR's start: pre-grasp palm pose, open hand.
         grasp_count: two-finger grasps proposed.
         reject_counts: (len(RejectReason),) candidates per reject reason (0 = kept).
+        arm_collisions: reachable candidates dropped because the arm touched the scene.
         functional_points: points the segmenter called functional.
         seconds: per step of ``STEPS``.
     """
@@ -141,6 +148,7 @@ class PlannedGrasp:
     mgpr_qpos: NDArray[np.float64]
     grasp_count: int
     reject_counts: NDArray[np.int32]
+    arm_collisions: int
     functional_points: int
     seconds: dict[str, float]
 
@@ -204,7 +212,8 @@ class GraspPrior:
                                         self.table, self.model, s.mapping)
         lap("map_collide")
         result = solve_scene(self.ik, candidates.palm_pose, candidates.pregrasp_palm_pose,
-                             verdict.reject_reason, verdict.camera_distance_m, s.ik.batch)
+                             verdict.reject_reason, verdict.camera_distance_m, scene.points,
+                             s.ik.batch, s.ik.arm_margin_m)
         lap("ik")
         nan22 = np.full(N_JOINTS, np.nan)
         c = result.candidate
@@ -218,7 +227,8 @@ class GraspPrior:
         lap("priors")
         reject = np.bincount(verdict.reject_reason.astype(np.intp), minlength=len(RejectReason))
         return PlannedGrasp(c >= 0, palm_pose, hand_type, grasp_q, pregrasp_q, mgp_q, mgpr_q,
-                            len(grasps), reject.astype(np.int32), int(mask.sum()), seconds)
+                            len(grasps), reject.astype(np.int32), result.arm_collisions,
+                            int(mask.sum()), seconds)
 
     def _weaker_priors(self, pregrasp_pose: NDArray[np.float64], pregrasp_arm: NDArray[np.float64]
                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -1,4 +1,5 @@
-"""The hand's collision model (URDF shapes, FK in the palm-centre frame) and the python-fcl check."""
+"""The hand's collision model (URDF shapes, FK in the palm-centre frame) and the python-fcl check;
+the arm's convex collision pieces against a cloud, compared with pybullet."""
 
 from __future__ import annotations
 
@@ -7,7 +8,9 @@ import pytest
 import torch
 
 from stages.grasping.collision import (
+    ARM_CHECKED_LINKS,
     FINGERTIP_RADIUS_M,
+    ArmCloudChecker,
     CloudCollisionChecker,
     HandModel,
     hand_collision_shapes,
@@ -17,6 +20,8 @@ from stages.grasping.collision import (
     voxel_downsample,
 )
 from stages.sim.robots.kinematics import (
+    ARM_LOWER,
+    ARM_UPPER,
     HAND_LOWER,
     HAND_UPPER,
     PALM_CENTER_LINK,
@@ -182,3 +187,63 @@ def test_voxel_downsample_and_box_filter():
     np.testing.assert_array_equal(voxel_downsample(points, 0.0), points)
     inside = points_in_box(points, np.array([-0.1, -0.1, -0.1]), np.array([0.1, 0.1, 0.1]))
     assert len(inside) == 3
+
+
+def test_arm_cloud_check_agrees_with_pybullet() -> None:
+    """Points inside the xArm's moving links (link2 to link6) by pybullet (its V-HACD pieces) are
+    the ones the checker flags, outside a 3 mm band around the surface (pybullet's margin)."""
+    from stages.grasping.ik import ArmIK
+    from stages.sim.bullet import p
+    from stages.sim.robots.xarm_allegro import Robot
+
+    ik = ArmIK()
+    rng = np.random.default_rng(0)
+    client = p.connect(p.DIRECT)
+    try:
+        robot = Robot.load(client, base_pos=(0.0, 0.0, 0.0))
+        probe = p.createMultiBody(0, p.createCollisionShape(p.GEOM_SPHERE, radius=1e-4,
+                                                            physicsClientId=client),
+                                  physicsClientId=client)
+        links = [robot.link_index(name) for name in ARM_CHECKED_LINKS]
+        for _ in range(2):
+            q = rng.uniform(np.maximum(ARM_LOWER, -2.0), np.minimum(ARM_UPPER, 2.0))
+            robot.reset_joints(np.concatenate([q, np.zeros(16)]))
+            poses = ik.link_poses(q[None])
+            points = poses["link3"][0, :3, 3] + rng.uniform(-0.3, 0.3, size=(800, 3))
+            ours = np.array([ArmCloudChecker(pt[None], margin_m=0.0, voxel_m=0.0).collides(poses)[0]
+                             for pt in points])
+            distance = np.ones(len(points))
+            for i, pt in enumerate(points):
+                p.resetBasePositionAndOrientation(probe, pt.tolist(), [0, 0, 0, 1], physicsClientId=client)
+                for link in links:
+                    for hit in p.getClosestPoints(robot.body_id, probe, 0.05, linkIndexA=link,
+                                                  physicsClientId=client):
+                        distance[i] = min(distance[i], hit[8])
+            clear = np.abs(distance) > 0.003
+            assert (distance < 0).sum() >= 10  # the sample does reach into the arm
+            np.testing.assert_array_equal(ours[clear], distance[clear] < 0)
+            # One checker over the whole cloud says the same as the points one by one.
+            assert ArmCloudChecker(points, margin_m=0.0, voxel_m=0.0).collides(poses)[0] == ours.any()
+    finally:
+        p.disconnect(client)
+
+
+def test_arm_cloud_check_margin_and_batch() -> None:
+    from stages.grasping.ik import ArmIK
+
+    ik = ArmIK()
+    q = np.array([[0.0, 0.2, -1.0, 0.0, 0.8, 0.0], [0.6, 0.2, -1.0, 0.0, 0.8, 0.0]])
+    poses = ik.link_poses(q)
+    link4 = poses["link4"][0, :3, 3]
+    inside = ArmCloudChecker(link4[None], margin_m=0.0, voxel_m=0.0).collides(poses)
+    assert inside.tolist() == [True, False]  # the other configuration turned the arm away
+    # Walk out of the arm from link4's origin: the first point outside is caught by the margin.
+    direction = np.array([0.0, 0.0, 1.0])
+    step = next(d for d in np.arange(0.0, 0.3, 0.001)
+                if not ArmCloudChecker((link4 + d * direction)[None], margin_m=0.0,
+                                       voxel_m=0.0).collides(poses)[0])
+    outside = (link4 + (step + 0.002) * direction)[None]
+    assert not ArmCloudChecker(outside, margin_m=0.0, voxel_m=0.0).collides(poses)[0]
+    assert ArmCloudChecker(outside, margin_m=0.01, voxel_m=0.0).collides(poses)[0]
+    assert not ArmCloudChecker(np.zeros((0, 3))).collides(poses).any()
+    assert not ArmCloudChecker(np.array([[2.0, 2.0, 2.0]])).collides(poses).any()

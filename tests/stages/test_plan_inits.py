@@ -90,7 +90,7 @@ def test_plan_equals_the_single_stages_chained(plan, tmp_path):
     segment(SegmentConfig(scene, oracle_seg=True))
     propose(ProposeGraspsConfig(scene, tmp_path / "grasps.zarr"))
     map_grasps(MapGraspsConfig(tmp_path / "grasps.zarr", scene, tmp_path / "dexgrasps.zarr"))
-    solve_ik(SolveIKConfig(tmp_path / "dexgrasps.zarr", tmp_path / "ik.zarr"))
+    solve_ik(SolveIKConfig(tmp_path / "dexgrasps.zarr", scene, tmp_path / "ik.zarr"))
     chained = read_artifact(tmp_path / "ik.zarr", "dex.ik")
     planned = read_artifact(plan, "dex.inits")
     np.testing.assert_array_equal(chained.load("success"), planned.load("valid")[:2])

@@ -1,4 +1,5 @@
-"""`dex solve-ik`: round trip on a small dex.dexgrasps artifact, verified by pybullet."""
+"""`dex solve-ik`: round trip on a small dex.dexgrasps artifact, verified by pybullet; candidates
+whose arm holds a point of the scene's cloud are passed over."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import pytest
 import torch
 
 from stages.core.artifacts import ArtifactWriter, read_artifact
-from stages.core.errors import CorruptArtifactError, OutputExistsError
+from stages.core.errors import ConfigError, CorruptArtifactError, OutputExistsError
 from stages.grasping.ik import ArmIK
 from stages.sim.robots.kinematics import PALM_CENTER_LINK
 from stages.solve_ik import SolveIKConfig, run
@@ -55,11 +56,45 @@ def write_dexgrasps(path: Path) -> tuple[Path, np.ndarray, np.ndarray]:
     return path, palm, pregrasp
 
 
+def write_clouds(path: Path, clouds: list[np.ndarray]) -> Path:
+    """A `dex.scenes` artifact holding ``clouds`` (robot base frame), one scene each."""
+    from stages.sim.cameras import Camera
+
+    camera = Camera.look_at(np.array([0.8, 0.0, 0.8]), np.array([0.3, 0.0, 0.2]), width=320,
+                            height=240, fovy_deg=58.0)
+    n = max(len(c) for c in clouds)
+    points = np.zeros((len(clouds), n, 3), np.float32)
+    valid = np.zeros((len(clouds), n), bool)
+    for i, c in enumerate(clouds):
+        points[i, : len(c)], valid[i, : len(c)] = c, True
+    T = camera.T_cam_robot
+    s = len(clouds)
+    with ArtifactWriter(path, schema="dex.scenes", stage="capture-scene") as w:
+        w.array("points", points, dims=("scene", "point", "xyz"))
+        w.array("points_cam", (points @ T[:3, :3].T + T[:3, 3]).astype(np.float32),
+                dims=("scene", "point", "xyz"))
+        w.array("valid", valid, dims=("scene", "point"))
+        w.array("labels_gt", np.zeros((s, n), np.int8), dims=("scene", "point"))
+        w.array("camera_K", np.stack([camera.K] * s), dims=("scene", "row", "col"))
+        w.array("camera_pose", np.stack([camera.T_robot_cam] * s), dims=("scene", "row", "col"))
+        w.array("image_size", np.array([[320, 240]] * s, np.int32), dims=("scene", "wh"))
+        w.array("instance", np.zeros(s, np.int32), dims=("scene",))
+        w.array("seed", np.zeros(s, np.int32), dims=("scene",))
+        w.array("object_xyz", np.zeros((s, 3)), dims=("scene", "xyz"))
+        w.array("object_yaw", np.zeros(s), dims=("scene",))
+    return path
+
+
+# A cloud that touches no arm: two points far out of reach.
+FAR = np.array([[1.5, 1.5, 0.0], [1.5, -1.5, 0.0]])
+
+
 @pytest.fixture(scope="module")
 def solved(tmp_path_factory):
     root = tmp_path_factory.mktemp("ik")
     path, palm, pregrasp = write_dexgrasps(root / "dexgrasps.zarr")
-    return run(SolveIKConfig(path, root / "ik.zarr")), path, palm, pregrasp
+    scenes = write_clouds(root / "scenes.zarr", [FAR, FAR])
+    return run(SolveIKConfig(path, scenes, root / "ik.zarr")), path, palm, pregrasp
 
 
 def test_round_trip_in_rank_order_verified_in_pybullet(solved):
@@ -68,7 +103,7 @@ def test_round_trip_in_rank_order_verified_in_pybullet(solved):
 
     out, dexgrasps, palm, pregrasp = solved
     art = read_artifact(out, "dex.ik")
-    assert art.header["inputs"][0]["schema"] == "dex.dexgrasps"
+    assert [i["schema"] for i in art.header["inputs"]] == ["dex.dexgrasps", "dex.scenes"]
     assert art.load("success").tolist() == [True, False]
     assert art.load("candidate").tolist() == [2, -1]
     grasp_qpos, pregrasp_qpos = art.load("grasp_qpos"), art.load("pregrasp_qpos")
@@ -91,6 +126,40 @@ def test_round_trip_in_rank_order_verified_in_pybullet(solved):
     # The pre-grasp was solved from the grasp: a short move of the arm.
     assert np.abs(pregrasp_qpos[0, :6] - grasp_qpos[0, :6]).max() < 0.5
     assert art.meta["candidates_tried"][0] >= 2
+    assert art.meta["arm_collisions"] == [0, 0]
+
+
+def test_a_candidate_whose_arm_touches_the_cloud_is_passed_over(solved, tmp_path):
+    """Scene 0's cloud sits on link4 of candidate 2's solution: candidate 3 wins instead, and
+    its arm holds none of the cloud by pybullet."""
+    from stages.grasping.collision import ArmCloudChecker
+    from stages.sim.bullet import p
+    from stages.sim.robots.xarm_allegro import Robot
+
+    out, dexgrasps, *_ = solved
+    first = read_artifact(out, "dex.ik").load("grasp_qpos")[0, :6]
+    ik = ArmIK()
+    link4 = ik.link_poses(first[None])["link4"][0, :3, 3]
+    cloud = link4 + np.random.default_rng(0).uniform(-0.01, 0.01, size=(20, 3))
+    scenes = write_clouds(tmp_path / "scenes.zarr", [cloud, FAR])
+    art = read_artifact(run(SolveIKConfig(dexgrasps, scenes, tmp_path / "ik.zarr")), "dex.ik")
+    assert art.load("candidate").tolist() == [3, -1]
+    assert art.meta["arm_collisions"][0] >= 1
+    grasp_qpos, pregrasp_qpos = art.load("grasp_qpos")[0], art.load("pregrasp_qpos")[0]
+    checker = ArmCloudChecker(cloud)
+    assert not checker.collides(ik.link_poses(np.stack([grasp_qpos[:6], pregrasp_qpos[:6]]))).any()
+    client = p.connect(p.DIRECT)
+    try:
+        robot = Robot.load(client, base_pos=(0.0, 0.0, 0.0))
+        probe = p.createMultiBody(0, p.createCollisionShape(p.GEOM_SPHERE, radius=0.012,
+                                                            physicsClientId=client),
+                                  basePosition=link4.tolist(), physicsClientId=client)
+        for qpos, touches in ((first, True), (grasp_qpos[:6], False), (pregrasp_qpos[:6], False)):
+            robot.reset_joints(np.concatenate([qpos, np.zeros(16)]))
+            hits = p.getClosestPoints(robot.body_id, probe, 0.0, physicsClientId=client)
+            assert bool(hits) == touches
+    finally:
+        p.disconnect(client)
 
 
 def test_needs_the_pregrasp_and_refuses_to_overwrite(solved, tmp_path):
@@ -98,9 +167,14 @@ def test_needs_the_pregrasp_and_refuses_to_overwrite(solved, tmp_path):
     path, *_ = write_dexgrasps(tmp_path / "old.zarr")
     shutil.rmtree(path / "pregrasp_palm_pose")  # as an artifact from before the pre-grasp existed
     with pytest.raises(CorruptArtifactError, match="pregrasp_palm_pose.*dex map-grasps"):
-        run(SolveIKConfig(path, tmp_path / "ik.zarr"))
+        run(SolveIKConfig(path, write_clouds(tmp_path / "s.zarr", [FAR, FAR]), tmp_path / "ik.zarr"))
     with pytest.raises(OutputExistsError):
-        SolveIKConfig(path, out)
+        SolveIKConfig(path, path, out)
+    one = write_clouds(tmp_path / "one.zarr", [FAR])
+    with pytest.raises(ConfigError, match="has 2 scenes but .* has 1"):
+        run(SolveIKConfig(write_dexgrasps(tmp_path / "dg.zarr")[0], one, tmp_path / "ik2.zarr"))
+    with pytest.raises(ConfigError, match="--arm-margin"):
+        SolveIKConfig(path, one, tmp_path / "ik3.zarr", arm_margin=-0.01)
 
 
 def test_cli(tmp_path):
@@ -112,7 +186,10 @@ def test_cli(tmp_path):
     path, *_ = write_dexgrasps(tmp_path / "dexgrasps.zarr")
     app = typer.Typer()
     app.command("solve-ik")(solve_ik.cli)
-    result = CliRunner().invoke(app, [str(path), "--out", str(tmp_path / "ik.zarr"), "--batch", "2"])
+    scenes = write_clouds(tmp_path / "scenes.zarr", [FAR, FAR])
+    result = CliRunner().invoke(app, [str(path), "--scene", str(scenes), "--out", str(tmp_path / "ik.zarr"),
+                                      "--batch", "2"])
     assert result.exit_code == 0, result.output
     assert "1/2 scenes reachable" in result.output
+    assert "0 reachable candidates dropped for the arm" in result.output
     assert read_artifact(tmp_path / "ik.zarr").load("candidate").tolist() == [2, -1]

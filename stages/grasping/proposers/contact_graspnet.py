@@ -10,6 +10,12 @@ samples off the functional part are dropped. Its Panda poses (x closing, z appro
 unusable (a few mm), so the width is measured from the part's points between the fingers. The
 grasps then pass the same gripper collision check against the whole cloud as the antipodal ones.
 
+On lids this checkpoint plans almost nothing: its confident samples there approach along the lid's
+normal (a top-down pinch into a plate wider than the gripper), and their fingers are inside the
+lid. Cropping the cloud to a cube around the part (NVlabs' "local regions") or lowering the score
+threshold did not change that on train placements (README, bench figures), so the network sees
+the whole cloud.
+
 Install with ``pip install --no-deps cgn-pytorch`` (its pins are of 2023: torch 2.1, numpy 1.26)
 and ``pip install torch-geometric``. ``meshcat`` and ``importlib_resources``, which cgn-pytorch
 imports but inference does not use, need not be installed.

@@ -78,6 +78,25 @@ _PALM_OVERLAPS = ("ff_base", "mf_base", "rf_base", "th_base", "th_proximal")
 _XARM_PACKAGE = "package://xarm_description/"
 
 
+def xarm_package_dir() -> Path:
+    """The installed pybullet_data's ``xarm_description`` folder, which the URDF's xArm meshes
+    (``package://xarm_description/...``) name."""
+    meshes = Path(pybullet_data.getDataPath()) / "xarm" / "xarm_description"
+    if not meshes.is_dir():
+        raise SimulationError(
+            f"xArm meshes not found at {meshes}; reinstall pybullet (pip install --force-reinstall "
+            "pybullet), which ships them in pybullet_data"
+        )
+    return meshes
+
+
+def xarm_mesh_path(filename: str) -> Path:
+    """The file a URDF mesh ``filename`` (``package://xarm_description/...`` or a path) names."""
+    if filename.startswith(_XARM_PACKAGE):
+        return xarm_package_dir() / filename[len(_XARM_PACKAGE):]
+    return Path(filename)
+
+
 def resolved_urdf(source: Path = ROBOT_URDF) -> Path:
     """A copy of the robot URDF whose xArm meshes point into the installed pybullet_data.
 
@@ -96,13 +115,7 @@ def resolved_urdf(source: Path = ROBOT_URDF) -> Path:
             f"robot URDF not found at {source}; it is part of the dex repository (data/robots/), "
             "restore it with git checkout"
         )
-    meshes = Path(pybullet_data.getDataPath()) / "xarm" / "xarm_description"
-    if not meshes.is_dir():
-        raise SimulationError(
-            f"xArm meshes not found at {meshes}; reinstall pybullet (pip install --force-reinstall "
-            "pybullet), which ships them in pybullet_data"
-        )
-    text = source.read_text().replace(_XARM_PACKAGE, f"{meshes.as_posix()}/")
+    text = source.read_text().replace(_XARM_PACKAGE, f"{xarm_package_dir().as_posix()}/")
     digest = hashlib.sha256(text.encode()).hexdigest()[:16]
     target = Path(tempfile.gettempdir()) / "dex-urdf" / f"{source.stem}-{digest}.urdf"
     if not target.exists():
