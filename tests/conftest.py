@@ -146,6 +146,12 @@ def write_scenes(path: Path, clouds: Sequence[tuple[np.ndarray, np.ndarray, Came
     return path
 
 
+@pytest.fixture(scope="session")
+def scene_writer() -> Callable[..., Path]:
+    """:func:`write_scenes` itself, for tests that build their own clouds."""
+    return write_scenes
+
+
 @pytest.fixture
 def make_scenes(tmp_path: Path) -> Callable[..., Path]:
     """Factory: ``make_scenes("faucet", instances=(0,), seeds=(0,))`` captures real scenes."""

@@ -56,33 +56,19 @@ def write_dexgrasps(path: Path) -> tuple[Path, np.ndarray, np.ndarray]:
     return path, palm, pregrasp
 
 
-def write_clouds(path: Path, clouds: list[np.ndarray]) -> Path:
-    """A `dex.scenes` artifact holding ``clouds`` (robot base frame), one scene each."""
+@pytest.fixture(scope="module")
+def write_clouds(scene_writer):
+    """Factory: a `dex.scenes` artifact holding ``clouds`` (robot base frame), one scene each."""
     from stages.sim.cameras import Camera
 
     camera = Camera.look_at(np.array([0.8, 0.0, 0.8]), np.array([0.3, 0.0, 0.2]), width=320,
                             height=240, fovy_deg=58.0)
-    n = max(len(c) for c in clouds)
-    points = np.zeros((len(clouds), n, 3), np.float32)
-    valid = np.zeros((len(clouds), n), bool)
-    for i, c in enumerate(clouds):
-        points[i, : len(c)], valid[i, : len(c)] = c, True
-    T = camera.T_cam_robot
-    s = len(clouds)
-    with ArtifactWriter(path, schema="dex.scenes", stage="capture-scene") as w:
-        w.array("points", points, dims=("scene", "point", "xyz"))
-        w.array("points_cam", (points @ T[:3, :3].T + T[:3, 3]).astype(np.float32),
-                dims=("scene", "point", "xyz"))
-        w.array("valid", valid, dims=("scene", "point"))
-        w.array("labels_gt", np.zeros((s, n), np.int8), dims=("scene", "point"))
-        w.array("camera_K", np.stack([camera.K] * s), dims=("scene", "row", "col"))
-        w.array("camera_pose", np.stack([camera.T_robot_cam] * s), dims=("scene", "row", "col"))
-        w.array("image_size", np.array([[320, 240]] * s, np.int32), dims=("scene", "wh"))
-        w.array("instance", np.zeros(s, np.int32), dims=("scene",))
-        w.array("seed", np.zeros(s, np.int32), dims=("scene",))
-        w.array("object_xyz", np.zeros((s, 3)), dims=("scene", "xyz"))
-        w.array("object_yaw", np.zeros(s), dims=("scene",))
-    return path
+
+    def write(path: Path, clouds: list[np.ndarray]) -> Path:
+        return scene_writer(path, [(c, np.zeros(len(c), np.int8), camera) for c in clouds], "laptop",
+                            with_mask=False)
+
+    return write
 
 
 # A cloud that touches no arm: two points far out of reach.
@@ -90,7 +76,7 @@ FAR = np.array([[1.5, 1.5, 0.0], [1.5, -1.5, 0.0]])
 
 
 @pytest.fixture(scope="module")
-def solved(tmp_path_factory):
+def solved(tmp_path_factory, write_clouds):
     root = tmp_path_factory.mktemp("ik")
     path, palm, pregrasp = write_dexgrasps(root / "dexgrasps.zarr")
     scenes = write_clouds(root / "scenes.zarr", [FAR, FAR])
@@ -129,7 +115,7 @@ def test_round_trip_in_rank_order_verified_in_pybullet(solved):
     assert art.meta["arm_collisions"] == [0, 0]
 
 
-def test_a_candidate_whose_arm_touches_the_cloud_is_passed_over(solved, tmp_path):
+def test_a_candidate_whose_arm_touches_the_cloud_is_passed_over(solved, write_clouds, tmp_path):
     """Scene 0's cloud sits on link4 of candidate 2's solution: candidate 3 wins instead, and
     its arm holds none of the cloud by pybullet."""
     from stages.grasping.collision import ArmCloudChecker
@@ -162,7 +148,7 @@ def test_a_candidate_whose_arm_touches_the_cloud_is_passed_over(solved, tmp_path
         p.disconnect(client)
 
 
-def test_needs_the_pregrasp_and_refuses_to_overwrite(solved, tmp_path):
+def test_needs_the_pregrasp_and_refuses_to_overwrite(solved, write_clouds, tmp_path):
     out, *_ = solved
     path, *_ = write_dexgrasps(tmp_path / "old.zarr")
     shutil.rmtree(path / "pregrasp_palm_pose")  # as an artifact from before the pre-grasp existed
@@ -177,7 +163,7 @@ def test_needs_the_pregrasp_and_refuses_to_overwrite(solved, tmp_path):
         SolveIKConfig(path, one, tmp_path / "ik3.zarr", arm_margin=-0.01)
 
 
-def test_cli(tmp_path):
+def test_cli(write_clouds, tmp_path):
     import typer
     from typer.testing import CliRunner
 
