@@ -21,7 +21,7 @@ from stages.grasping.proposers import (
     read_grasp_scenes,
 )
 from stages.grasping.proposers import contact_graspnet as cgn
-from stages.grasping.proposers.antipodal import AntipodalProposer, DepthImage
+from stages.grasping.proposers.antipodal import AntipodalConfig, AntipodalProposer, DepthImage
 from stages.sim.layout import TASKS
 
 ON_PART_M = 0.015
@@ -85,6 +85,30 @@ def test_antipodal_grasps_the_bar_handle_with_observed_pairs(make_box_handle_sce
         assert not np.any(body == 0)
         assert not np.any((region == 0) & ~scene.functional_mask)
         assert np.sum((region == 0) & scene.functional_mask) > 0
+
+
+def test_antipodal_tolerates_a_mask_that_misses_the_bar_edges(make_box_handle_scene, bar_handle) -> None:
+    """A segmenter that leaves the bar's edges out (2.5 mm in from every edge) would, counting them
+    as obstacles between the fingers, reject every grasp; within a voxel of the part they may be
+    there, and the grasps still hold only the bar."""
+    bar_centre, bar_half = bar_handle
+    scene = _one_scene(make_box_handle_scene())
+    local = np.abs(scene.points - bar_centre)
+    edges = np.sum(local > bar_half - 0.0025, axis=1) >= 2
+    eroded = GraspScene(scene.points, scene.functional_mask & ~edges, scene.camera_pose,
+                        scene.camera_K, scene.image_size)
+    assert (scene.functional_mask & edges).sum() > 500  # most of a 1 cm bar's points are edges
+    strict = AntipodalProposer(AntipodalConfig(part_dilation_m=0.0))
+    assert len(strict.propose(eroded, max_grasps=50, seed=0)) == 0
+    grasps = AntipodalProposer().propose(eroded, max_grasps=50, seed=0)
+    assert AntipodalConfig().part_dilation_m == pytest.approx(0.005)
+    assert len(grasps) >= 5
+    assert np.all(np.abs(grasps.translation - bar_centre) <= bar_half + 0.005)
+    gripper = ParallelJawGripper()
+    for g in grasps:
+        between = gripper.distances((scene.points - g.translation[0]) @ g.rotation[0].astype(float),
+                                    g.width_m[0], g.depth_m[0])[1] == 0
+        assert np.all(scene.functional_mask[between])  # in truth nothing but the bar is there
 
 
 def test_antipodal_does_not_reach_in_from_where_the_camera_cannot_see(make_scenes) -> None:

@@ -14,7 +14,7 @@ camera. Each contact gives two closing axes:
 A pair whose far contact is not seen scores lower. The approach is swept around each closing
 axis. A candidate survives when no point of the whole scene cloud (functional part, rest of the
 object, table rim) is inside its fingers or palm, nothing but the functional part is between its
-fingers and enough of it is, and its palm is not in space the camera cannot see (which stops
+fingers (points within a voxel of the part count as part) and enough of it is, and its palm is not in space the camera cannot see (which stops
 grasps reaching in from under a lid or through the table). The score is a weighted mean of
 antipodality, clearance and centring, each in [0, 1].
 
@@ -59,6 +59,10 @@ class AntipodalConfig:
     num_approaches: int = 12  # approach directions swept around each closing axis
     depth_m: float = 0.02  # how far the fingers reach beyond the grasp centre
     min_grasped_points: int = 4  # functional points that must lie between the fingers
+    # Other points this close to the part may lie between the fingers (one voxel): a segmenter's
+    # boundary errors on a thin handle otherwise reject all its grasps (faucet test 6: 350 of 584
+    # handle points masked, 0 grasps; 24/24 faucets with it, train placements unchanged).
+    part_dilation_m: float = 0.005
     clearance_full_m: float = 0.01  # obstacle distance that earns the full clearance score
     occlusion_tolerance_m: float = 0.01  # the palm may be this far behind the seen surface
     hidden_pair_weight: float = 0.6  # antipodality factor of a pair whose far contact is unseen
@@ -286,6 +290,11 @@ class AntipodalProposer:
         rest = voxel_downsample(scene.points[~scene.functional_mask], cfg.voxel_size_m)
         obstacles = np.concatenate([part, rest])
         is_part = np.arange(len(obstacles)) < len(part)
+        if cfg.part_dilation_m > 0 and len(rest):
+            # Points just off the mask's edge may stand between the fingers: a segmenter's
+            # boundary errors would otherwise reject every grasp of a thin handle.
+            near_part = cKDTree(part).query(rest, distance_upper_bound=cfg.part_dilation_m)[0]
+            is_part[len(part):] = np.isfinite(near_part)
         normals = camera_normals(part, scene.camera_pose[:3, 3], cfg.normal_radius_m,
                                  cfg.normal_max_nn)
 
