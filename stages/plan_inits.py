@@ -16,14 +16,14 @@ capture-scene` does. Each goes through the whole of phase one, the steps of `dex
 seeds the random steps, as scene k of an artifact in those stages): the functional part by the
 `--model` net (or the ground truth with `--oracle-seg`), two-finger grasps by `--proposer`,
 four dexterous grasps each, the collision check, the one closest to the camera that the arm
-reaches. Besides the grasp (`grasp_qpos`: arm by IK, hand B) each row holds its pre-grasp and
+reaches with its links clear of the scene cloud. Besides the grasp (`grasp_qpos`: arm by IK, hand B) each row holds its pre-grasp and
 the starts of the weaker priors: MGP (pre-grasp palm position, home palm rotation, open hand)
 and MGPR (pre-grasp palm pose, open hand). `valid` is False where no grasp was found.
 
 Writes a `dex.inits` artifact keyed by (instance, placement seed), which the task environments
 read (`init_mode="grasp" | "mgp" | "mgpr"`, `inits_path=`). Placement k depends on k alone, so
 the artifact is the same for any `--workers` and any sharding. Prints the share planned, the
-reject reasons and the seconds per step.
+reject reasons, the candidates passed over for the arm and the seconds per step.
 """
 
 from __future__ import annotations

@@ -10,16 +10,17 @@ on. Per scene, the kept candidates
 pytorch-kinematics IK (float64, damped least squares, several seeds per round, fresh seeds for
 the unsolved in each of `--rounds` rounds, within the joint limits) puts the palm frame
 (`palm_center`, as `palm_pose` names it) on the grasp pose; the pre-grasp is then solved from
-the grasp's solution. The first candidate with both whose arm (the xArm links' convex collision
-meshes, grown by `--arm-margin`) holds no point of the scene's cloud at the grasp and at the
-pre-grasp wins; map-grasps has already checked the hand. The hand joints are the candidate's B
+the grasp's solution. The first candidate with both whose arm (the convex collision pieces of
+link2 to link6, grown by `--arm-margin`; link_base and link1 stand on the table) holds no point
+of the scene's cloud (voxelised to 4 mm) at the grasp and at the pre-grasp wins; map-grasps has
+already checked the hand. The hand joints are the candidate's B
 (grasp) and its opened pre-shape (pre-grasp).
 
 Writes a `dex.ik` artifact: per scene `grasp_qpos` and `pregrasp_qpos` (22: xArm joint1..6,
 then Allegro ff, mf, rf, th j0..j3; NaN where none was reachable), `success`, `candidate` (the
 dexgrasps candidate solved, -1 none) and the grasp's `position_error_m` and `rotation_error_rad`
-by forward kinematics; meta `arm_collisions` counts per scene the reachable candidates dropped
-for the arm. Prints how many scenes were solved and the time per scene.
+by forward kinematics; meta `arm_collisions` counts per scene the reachable candidates passed
+over for the arm. Prints how many scenes were solved and the time per scene.
 """
 
 from __future__ import annotations
@@ -121,7 +122,7 @@ def run(cfg: SolveIKConfig) -> Path:
               f"{np.degrees(np.nanmax(rotation_error)):.3f} deg" if success.any() else "")
     typer.echo(
         f"wrote {cfg.out}: {int(success.sum())}/{n_scenes} scenes reachable"
-        f"{errors}; {int(arm_collisions.sum())} reachable candidates dropped for the arm touching "
+        f"{errors}; {int(arm_collisions.sum())} reachable candidates passed over for the arm touching "
         f"the scene; IK {np.median(seconds):.3f} s per scene (median, max {seconds.max():.3f} s)"
     )
     return cfg.out
@@ -136,8 +137,9 @@ def cli(
     rounds: Annotated[int, typer.Option(help="IK seed rounds per solve.")] = 2,
     seeds_per_round: Annotated[int, typer.Option(help="IK seeds per target and round.")] = 8,
     seed: Annotated[int, typer.Option(help="Root of the random IK seeds.")] = 0,
-    arm_margin: Annotated[float, typer.Option(help="Metres: a cloud point this close to the arm's "
-                                                   "collision meshes is a collision.")] = 0.005,
+    arm_margin: Annotated[float, typer.Option(help="Metres: a cloud point this close to the "
+                                                   "collision meshes of link2..link6 is a "
+                                                   "collision.")] = 0.005,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing artifact.")] = False,
 ) -> None:
     run(SolveIKConfig(dexgrasps, scene, out, batch, rounds, seeds_per_round, seed, arm_margin, overwrite))

@@ -1,4 +1,8 @@
-"""The Allegro hand's collision model, posed by forward kinematics, checked against a scene cloud.
+"""The robot's collision models, posed by forward kinematics, checked against a scene cloud.
+
+The hand (:class:`HandModel`, :class:`CloudCollisionChecker`, used by map-grasps) and the arm
+(:class:`ArmCloudChecker`, used by solve-ik) are checked separately: a dexterous grasp is mapped
+and collision-checked before any arm configuration exists.
 
 The model is the hand's collision geometry in ``data/robots/xarm6_allegro.urdf``: the palm box,
 a box per finger link and a capsule fingertip on each distal link (allegro-hand facts). Shapes are
@@ -344,27 +348,36 @@ def arm_collision_pieces(urdf_path: Path = ROBOT_URDF,
     by_name = {link.get("name"): link for link in read_urdf(urdf_path).iter("link")}
     pieces = []
     for name in links:
+        if name not in by_name:
+            raise ValueError(f"{urdf_path}: no link {name!r}; expected the xArm links {ARM_LINK_NAMES}")
+        count = len(pieces)
         for collision in by_name[name].findall("collision"):
             mesh = collision.find("geometry/mesh")
             if mesh is None:
                 raise ValueError(f"{urdf_path}: arm link {name} has no collision mesh")
             origin = _origin(collision.find("origin"))
             scale = np.array([float(v) for v in mesh.get("scale", "1 1 1").split()])
-            for vertices in _obj_pieces(xarm_mesh_path(mesh.get("filename"))):
+            for vertices in _obj_pieces(xarm_mesh_path(mesh.get("filename"), urdf_path.parent)):
                 v = (vertices * scale) @ origin[:3, :3].T + origin[:3, 3]
-                hull = ConvexHull(v)
+                equations = ConvexHull(v).equations.copy()
                 lo, hi = v.min(axis=0), v.max(axis=0)
                 centre = (lo + hi) / 2
                 radius = float(np.max(np.linalg.norm(v - centre, axis=1)))
-                pieces.append(ConvexPiece(name, hull.equations.copy(), centre, radius))
+                for array in (equations, centre):
+                    array.setflags(write=False)  # cached and shared
+                pieces.append(ConvexPiece(name, equations, centre, radius))
+        if len(pieces) == count:
+            raise ValueError(f"{urdf_path}: arm link {name} has no convex collision piece")
     return tuple(pieces)
 
 
 class ArmCloudChecker:
     """Does the arm, posed by its link frames, hold any point of a scene cloud?
 
-    The convex pieces of link2 to link6 (:func:`arm_collision_pieces`) are grown by ``margin_m``; a cloud point
-    (voxel-downsampled) inside a grown piece is a collision. Points are looked up per piece in a
+    The convex pieces of link2 to link6 (:func:`arm_collision_pieces`) are grown by ``margin_m``
+    (each face moved out; corners grow a little more); a cloud point inside a grown piece is a
+    collision. The cloud is voxel-downsampled first (one point per ``voxel_m`` voxel), so the
+    margin holds to within a voxel. Points are looked up per piece in a
     k-d tree ball around the piece, so a pose costs a few small half-space tests.
 
     Args:
@@ -385,6 +398,8 @@ class ArmCloudChecker:
     def collides(self, link_poses: dict[str, NDArray[np.float64]]) -> NDArray[np.bool_]:
         """(K,) True where the arm at ``link_poses`` (link name -> (K, 4, 4), robot base frame)
         holds a cloud point."""
+        if not link_poses:
+            raise ValueError("collides() needs the poses of the arm links, e.g. ArmIK.link_poses(qpos)")
         n = len(next(iter(link_poses.values())))
         hits = np.zeros(n, dtype=bool)
         if self._tree is None:

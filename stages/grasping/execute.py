@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stages.core.errors import ConfigError
+from stages.grasping.collision import ARM_CHECKED_LINKS
 from stages.sim.bullet import p
 from stages.sim.objects import ObjectInstance
 from stages.sim.robots.kinematics import FINGERS
@@ -207,7 +208,8 @@ def arm_clearance(world: World, within_m: float = 0.05) -> float:
     """The closest distance of the arm's moving links (link2 to link6; link_base and link1 sit on
     the table or pedestal) to the object, the table and the pedestal now, up to ``within_m``."""
     robot = world.robot
-    hits = [h for link in robot.arm_link_indices()[2:] for body in (world.object_id, *world.static_ids)
+    links = [robot.link_index(name) for name in ARM_CHECKED_LINKS]
+    hits = [h for link in links for body in (world.object_id, *world.static_ids)
             for h in p.getClosestPoints(robot.body_id, body, within_m, linkIndexA=link,
                                         physicsClientId=world.client)]
     return min((h[8] for h in hits), default=within_m)

@@ -7,6 +7,9 @@ pytorch-kinematics' damped least-squares ``PseudoInverseIK`` in float64 on the s
 from several seeds at once; targets no seed solved get fresh seeds in the next round. Of the
 seeds that converged, the one closest to a reference configuration wins (the previous solution
 for a pre-grasp, so the approach is a short move), which makes the answer deterministic.
+:func:`solve_first_reachable` tries a scene's candidates in rank order and, given an
+:class:`~stages.grasping.collision.ArmCloudChecker`, passes over those whose arm touches the
+scene cloud at the grasp or the pre-grasp.
 
 Example:
     >>> ik = ArmIK()
@@ -209,7 +212,8 @@ class GraspIK:
         position_error_m: the grasp's palm position error.
         rotation_error_rad: the grasp's palm rotation error.
         tried: candidates tried.
-        arm_collisions: candidates reached whose arm touched the scene at the grasp or pre-grasp.
+        arm_collisions: candidates passed over (ranked before the winner, or all when none won)
+            because the arm touched the scene at the grasp or the pre-grasp.
     """
 
     candidate: int
@@ -262,7 +266,9 @@ def solve_first_reachable(
         if arm_check is not None and len(both):
             clear = ~(arm_check.collides(ik.link_poses(grasp.qpos[both]))
                       | arm_check.collides(ik.link_poses(pregrasp.qpos[both_k])))
-            collisions += int((~clear).sum())
+            # Passed over: the colliding ones ranked before the first clear one (or all).
+            first = int(np.argmax(clear)) if clear.any() else len(clear)
+            collisions += int((~clear[:first]).sum())
             both, both_k = both[clear], both_k[clear]
         if len(both) == 0:
             continue

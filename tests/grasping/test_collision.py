@@ -244,6 +244,10 @@ def test_arm_cloud_check_margin_and_batch() -> None:
                                        voxel_m=0.0).collides(poses)[0])
     outside = (link4 + (step + 0.002) * direction)[None]
     assert not ArmCloudChecker(outside, margin_m=0.0, voxel_m=0.0).collides(poses)[0]
-    assert ArmCloudChecker(outside, margin_m=0.01, voxel_m=0.0).collides(poses)[0]
+    # It lies 2-3 mm out (the walk steps 1 mm): a 1 mm margin misses it, a 3.5 mm one catches it.
+    assert not ArmCloudChecker(outside, margin_m=0.001, voxel_m=0.0).collides(poses)[0]
+    assert ArmCloudChecker(outside, margin_m=0.0035, voxel_m=0.0).collides(poses)[0]
+    with pytest.raises(ValueError, match="poses of the arm links"):
+        ArmCloudChecker(outside).collides({})
     assert not ArmCloudChecker(np.zeros((0, 3))).collides(poses).any()
     assert not ArmCloudChecker(np.array([[2.0, 2.0, 2.0]])).collides(poses).any()

@@ -98,3 +98,43 @@ def test_first_reachable_in_rank_order_wins(ik):
     np.testing.assert_allclose(ik.forward(result.pregrasp_arm_qpos[None])[0], pregrasp[2], atol=1e-3)
     none = solve_first_reachable(ik, palm, pregrasp, order=np.array([1]))
     assert none.candidate == -1 and np.isnan(none.grasp_arm_qpos).all()
+
+
+class _ArmsNear:
+    """A stand-in arm checker: an arm collides when its link4 is within 1 cm of a listed point."""
+
+    def __init__(self, points: np.ndarray) -> None:
+        self.points = points
+        self.calls = 0
+
+    def collides(self, link_poses: dict[str, np.ndarray]) -> np.ndarray:
+        self.calls += 1
+        at = link_poses["link4"][:, :3, 3]
+        return np.linalg.norm(at[:, None] - self.points[None], axis=2).min(axis=1) < 0.01
+
+
+def test_first_reachable_passes_over_arms_that_touch_the_scene(ik):
+    """Candidates 0..5 in one batch: 1's grasp and 2's pre-grasp are unreachable, the arms of 0,
+    3 and 5 touch the scene, so 4 wins (with its own pre-grasp: the bookkeeping skips the rows of
+    1 and 2); 0 and 3 count as passed over, 5 (ranked after the winner) does not."""
+    q = np.array([[0.0, 0.2, -1.0, 0.0, 0.8, 0.0], [0.3, 0.1, -0.9, 0.1, 0.9, 0.2],
+                  [-0.3, 0.1, -0.9, 0.1, 0.9, -0.2], [0.5, 0.3, -1.1, 0.0, 0.9, 0.0],
+                  [-0.5, 0.3, -1.1, 0.0, 0.9, 0.0], [0.2, 0.4, -1.2, 0.0, 0.8, 0.1]])
+    palm = ik.forward(q)
+    pregrasp = palm.copy()
+    pregrasp[:, :3, 3] -= 0.05 * palm[:, :3, 0]
+    palm[1, :3, 3] = (2.0, 0.0, 0.3)  # out of reach
+    pregrasp[2, :3, 3] = (2.0, 0.0, 0.3)
+    plain = solve_first_reachable(ik, palm, pregrasp, order=np.arange(6), batch=6)
+    assert plain.candidate == 0 and plain.arm_collisions == 0
+    link4 = lambda k: ik.link_poses(ik.solve(palm[k : k + 1]).qpos)["link4"][0, :3, 3]  # noqa: E731
+    checker = _ArmsNear(np.stack([link4(0), link4(3), link4(5)]))
+    result = solve_first_reachable(ik, palm, pregrasp, order=np.arange(6), batch=6, arm_check=checker)
+    assert result.candidate == 4 and result.arm_collisions == 2
+    np.testing.assert_allclose(ik.forward(result.grasp_arm_qpos[None])[0], palm[4], atol=1e-3)
+    np.testing.assert_allclose(ik.forward(result.pregrasp_arm_qpos[None])[0], pregrasp[4], atol=1e-3)
+    assert not checker.collides(ik.link_poses(result.grasp_arm_qpos[None]))[0]
+    # One candidate per batch gives the same winner and the same count.
+    one = solve_first_reachable(ik, palm, pregrasp, order=np.arange(6), batch=1, arm_check=checker)
+    assert (one.candidate, one.arm_collisions) == (4, 2)
+    np.testing.assert_allclose(ik.forward(one.pregrasp_arm_qpos[None])[0], pregrasp[4], atol=1e-3)

@@ -130,7 +130,7 @@ def test_a_candidate_whose_arm_touches_the_cloud_is_passed_over(solved, write_cl
     scenes = write_clouds(tmp_path / "scenes.zarr", [cloud, FAR])
     art = read_artifact(run(SolveIKConfig(dexgrasps, scenes, tmp_path / "ik.zarr")), "dex.ik")
     assert art.load("candidate").tolist() == [3, -1]
-    assert art.meta["arm_collisions"][0] >= 1
+    assert art.meta["arm_collisions"] == [1, 0]  # candidate 2, passed over
     grasp_qpos, pregrasp_qpos = art.load("grasp_qpos")[0], art.load("pregrasp_qpos")[0]
     checker = ArmCloudChecker(cloud)
     assert not checker.collides(ik.link_poses(np.stack([grasp_qpos[:6], pregrasp_qpos[:6]]))).any()
@@ -177,5 +177,5 @@ def test_cli(write_clouds, tmp_path):
                                       "--batch", "2"])
     assert result.exit_code == 0, result.output
     assert "1/2 scenes reachable" in result.output
-    assert "0 reachable candidates dropped for the arm" in result.output
+    assert "0 reachable candidates passed over for the arm" in result.output
     assert read_artifact(tmp_path / "ik.zarr").load("candidate").tolist() == [2, -1]

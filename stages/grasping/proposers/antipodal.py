@@ -290,11 +290,13 @@ class AntipodalProposer:
         rest = voxel_downsample(scene.points[~scene.functional_mask], cfg.voxel_size_m)
         obstacles = np.concatenate([part, rest])
         is_part = np.arange(len(obstacles)) < len(part)
+        may_be_held = is_part.copy()
         if cfg.part_dilation_m > 0 and len(rest):
             # Points just off the mask's edge may stand between the fingers: a segmenter's
-            # boundary errors would otherwise reject every grasp of a thin handle.
+            # boundary errors would otherwise reject every grasp of a thin handle. Only the
+            # mask's own points count as held.
             near_part = cKDTree(part).query(rest, distance_upper_bound=cfg.part_dilation_m)[0]
-            is_part[len(part):] = np.isfinite(near_part)
+            may_be_held[len(part):] = np.isfinite(near_part)
         normals = camera_normals(part, scene.camera_pose[:3, 3], cfg.normal_radius_m,
                                  cfg.normal_max_nn)
 
@@ -304,15 +306,19 @@ class AntipodalProposer:
                                _across_pairs(cfg, part, normals, contacts, tree)])
         width = pairs.part_width_m + 2 * cfg.finger_clearance_m
         fits = width <= cfg.gripper.max_width_m
-        grasps = self._sweep(scene, pairs, width, fits, obstacles, is_part, rng)
+        grasps = self._sweep(scene, pairs, width, fits, obstacles, is_part, may_be_held, rng)
         log.info("antipodal: %d contacts, %d observed pairs, %d collision-free grasps",
                  len(contacts), int(pairs.observed.sum()), len(grasps))
         return finish(grasps, max_grasps)
 
     def _sweep(self, scene: GraspScene, pairs: _Pairs, width: NDArray[np.float64],
                fits: NDArray[np.bool_], obstacles: NDArray[np.float64], is_part: NDArray[np.bool_],
-               rng: np.random.Generator) -> GraspSet:
-        """Turn the approach around each pair's closing axis; keep the candidates that fit."""
+               may_be_held: NDArray[np.bool_], rng: np.random.Generator) -> GraspSet:
+        """Turn the approach around each pair's closing axis; keep the candidates that fit.
+
+        ``is_part`` marks the obstacles of the functional part (they count as held between the
+        fingers); ``may_be_held`` those that may lie there without rejecting the grasp.
+        """
         cfg, gripper = self.config, self.config.gripper
         k = cfg.num_approaches
         y = pairs.closing[fits]
@@ -356,16 +362,18 @@ class AntipodalProposer:
         candidate = pair_m * k + km
         n_cand = n_pairs * k
         body, region = gripper.distances(loc, width[pair_m], cfg.depth_m)
-        on_part = is_part[point_of[pm]]
-        between = on_part & (region == 0.0)
-        grasped = np.bincount(candidate[between], minlength=n_cand)
-        z_sum = np.bincount(candidate[between], weights=loc[between, 2], minlength=n_cand)
+        inside = region == 0.0
+        held = is_part[point_of[pm]] & inside
+        allowed = may_be_held[point_of[pm]]
+        grasped = np.bincount(candidate[held], minlength=n_cand)
+        z_sum = np.bincount(candidate[held], weights=loc[held, 2], minlength=n_cand)
         # The grasped part belongs between the fingers and close to them; the rest of the scene
         # may not be there either. Clearance is 0 for a point inside the gripper or, off the
         # part, inside its closing region.
-        obstacle_dist = np.where(on_part, body, np.minimum(body, region))
+        obstacle_dist = np.where(allowed, body, np.minimum(body, region))
+        other = ~(allowed & inside)
         clearance = np.full(n_cand, np.inf)
-        np.minimum.at(clearance, candidate[~between], obstacle_dist[~between])
+        np.minimum.at(clearance, candidate[other], obstacle_dist[other])
 
         approach = cos[..., None] * e1[:, None] + sin[..., None] * e2[:, None]  # (P, k, 3)
         palm = centre[:, None] - approach * (gripper.palm_offset_m + gripper.palm_thickness_m / 2)

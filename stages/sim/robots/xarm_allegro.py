@@ -90,11 +90,12 @@ def xarm_package_dir() -> Path:
     return meshes
 
 
-def xarm_mesh_path(filename: str) -> Path:
-    """The file a URDF mesh ``filename`` (``package://xarm_description/...`` or a path) names."""
+def xarm_mesh_path(filename: str, urdf_dir: Path = ROBOT_URDF.parent) -> Path:
+    """The file a URDF mesh ``filename`` names: ``package://xarm_description/...`` in the
+    installed pybullet_data, a relative path from the URDF's folder ``urdf_dir``."""
     if filename.startswith(_XARM_PACKAGE):
         return xarm_package_dir() / filename[len(_XARM_PACKAGE):]
-    return Path(filename)
+    return urdf_dir / filename
 
 
 def resolved_urdf(source: Path = ROBOT_URDF) -> Path:
