@@ -14,7 +14,7 @@ part at the end. Goal: >= 90 % of all placements per task and proposer. For refe
 also counts DexArt's "grasped" rule of the task at the end (palm within 0.2 m of the goal point,
 0.1 m for the toilet; three groups for the bucket; the palm on the part for laptop and faucet),
 which the policy, not the grasp, must meet. "arm in scene" counts the planned grasps whose arm
-(link2 to link6) is inside the object, table or pedestal by pybullet at the pre-grasp or the grasp; "arm dropped"
+(link2 to link6) is inside the object, table or pedestal by pybullet at the pre-grasp or the grasp; "arm passed"
 the reachable candidates the plan passed over because the arm touched the scene cloud.
 
 Then the seconds of each step of one placement, from cloud to joint angles (segment -> propose
@@ -64,7 +64,7 @@ class Outcome:
     grasped: int = 0
     env_grasped: int = 0  # DexArt's "grasped" rule of the task at the end of the execution
     arm_inside: int = 0  # planned grasps whose arm is inside the object/table at the pre-grasp or grasp
-    arm_collisions: int = 0  # reachable candidates the plan dropped for the arm touching the cloud
+    arm_collisions: int = 0  # reachable candidates the plan passed over for the arm touching the cloud
     seconds: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in (*CHAIN, "total")})
     capture_s: list[float] = field(default_factory=list)
     execute_s: list[float] = field(default_factory=list)
@@ -189,7 +189,7 @@ def main() -> None:
     print()
     print(f"{'task':7s} {'proposer':16s} {'segmenter':19s} {'placed':>6s} {'planned':>11s} "
           f"{'grasped >= 2 groups':>20s} {'of planned':>10s} {'DexArt rule':>11s} {'exec ms':>7s} "
-          f"{'arm in scene':>12s} {'arm dropped':>11s}")
+          f"{'arm in scene':>12s} {'arm passed':>10s}")
     for o in outcomes:
         share = o.grasped / max(o.placements, 1)
         of_planned = o.grasped / max(o.planned, 1)
@@ -199,7 +199,7 @@ def main() -> None:
               f"{o.planned:4d} ({o.planned / max(o.placements, 1):4.0%}) "
               f"{o.grasped:6d} ({share:4.0%}) {mark:4s} {of_planned:10.0%} "
               f"{o.env_grasped:4d} ({o.env_grasped / max(o.placements, 1):4.0%}) {exec_ms:7.0f} "
-              f"{o.arm_inside:12d} {o.arm_collisions:11d}")
+              f"{o.arm_inside:12d} {o.arm_collisions:10d}")
     print()
     print("ms per placement, median/p90 over all placements (capture apart)")
     print(f"{'task':7s} {'proposer':16s} " + " ".join(f"{s:>11s}" for s in (*CHAIN, "total"))

@@ -392,7 +392,7 @@ class ArmCloudChecker:
 
         self.pieces = arm_collision_pieces()
         self.margin_m = margin_m
-        self.points = voxel_downsample(points, voxel_m) if voxel_m > 0 else np.asarray(points, float)
+        self.points = voxel_downsample(points, voxel_m)
         self._tree = cKDTree(self.points) if len(self.points) else None
 
     def collides(self, link_poses: dict[str, NDArray[np.float64]]) -> NDArray[np.bool_]:

@@ -264,8 +264,10 @@ def solve_first_reachable(
         both = reached[pregrasp.success]
         both_k = np.flatnonzero(pregrasp.success)  # rows of ``pregrasp`` for ``both``
         if arm_check is not None and len(both):
-            clear = ~(arm_check.collides(ik.link_poses(grasp.qpos[both]))
-                      | arm_check.collides(ik.link_poses(pregrasp.qpos[both_k])))
+            # One forward kinematics and one check for the grasps and their pre-grasps.
+            hits = arm_check.collides(ik.link_poses(np.concatenate([grasp.qpos[both],
+                                                                    pregrasp.qpos[both_k]])))
+            clear = ~(hits[: len(both)] | hits[len(both):])
             # Passed over: the colliding ones ranked before the first clear one (or all).
             first = int(np.argmax(clear)) if clear.any() else len(clear)
             collisions += int((~clear[:first]).sum())

@@ -172,7 +172,7 @@ class PlanRows:
 
     arrays: dict[str, np.ndarray]
     reject_counts: np.ndarray  # (len(RejectReason),) over all placements
-    arm_collisions: int  # reachable candidates dropped for the arm touching the scene, all placements
+    arm_collisions: int  # reachable candidates passed over for the arm touching the scene, all placements
     grasp_counts: np.ndarray  # (n,) two-finger grasps proposed
     seconds: dict[str, np.ndarray]  # step -> (n,)
 

@@ -134,7 +134,7 @@ class PlannedGrasp:
         mgpr_qpos: (22,) MGPR's start: pre-grasp palm pose, open hand.
         grasp_count: two-finger grasps proposed.
         reject_counts: (len(RejectReason),) candidates per reject reason (0 = kept).
-        arm_collisions: reachable candidates dropped because the arm touched the scene.
+        arm_collisions: reachable candidates passed over because the arm touched the scene.
         functional_points: points the segmenter called functional.
         seconds: per step of ``STEPS``.
     """
