@@ -25,6 +25,7 @@ from stages import (
     show_object,
     show_scene,
     solve_ik,
+    train,
     train_seg,
 )
 from stages.core.errors import DexError
@@ -83,3 +84,4 @@ _register("map-grasps", map_grasps)
 _register("solve-ik", solve_ik)
 _register("plan-inits", plan_inits)
 _register("show-grasps", show_grasps)
+_register("train", train)

@@ -3,7 +3,7 @@
 Every artifact's group attributes hold::
 
     dex:  {schema, schema_version, dex_version, stage, created_at, config, inputs, git_commit,
-           content_hash}
+           provenance (timings, host), content_hash}
     meta: {...}   # artifact-specific values (part of the content, unlike the header)
 
 Writing is atomic: an :class:`ArtifactWriter` builds the group under a hidden temporary sibling
@@ -182,6 +182,8 @@ class ArtifactWriter:
         ]
         self.overwrite = overwrite
         self.meta: dict[str, Any] = {}
+        # Timings, hosts and other facts of how the artifact was made: in the header, unhashed.
+        self.provenance: dict[str, Any] = {}
         self._tmp: Path | None = None
         self._group: zarr.Group | None = None
         self.content_hash: str | None = None
@@ -262,6 +264,7 @@ class ArtifactWriter:
                     "config": self.config,
                     "inputs": self.inputs,
                     "git_commit": git_commit(),
+                    "provenance": to_jsonable(self.provenance),
                     "content_hash": self.content_hash,
                 },
                 META_KEY: meta,

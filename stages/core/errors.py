@@ -88,3 +88,24 @@ class NotSegmentedError(DexError):
     """A scene artifact has no functional-part mask yet (`dex segment` adds it)."""
 
     exit_code = 14
+
+
+def check_range(name: str, value: float, low: float | None = None, high: float | None = None,
+                low_open: bool = False, high_open: bool = False) -> float:
+    """Return ``value`` as a float if it is finite and within the bounds, else raise ConfigError.
+
+    NaN passes every comparison (``nan < 0`` is False), so finiteness is checked first.
+    """
+    import math
+
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
+    if low is not None and (x <= low if low_open else x < low):
+        raise ConfigError(f"{name} must be {'>' if low_open else '>='} {low}, got {value!r}")
+    if high is not None and (x >= high if high_open else x > high):
+        raise ConfigError(f"{name} must be {'<' if high_open else '<='} {high}, got {value!r}")
+    return x

@@ -190,3 +190,41 @@ MODEL = register_schema(
         description="a point-cloud segmentation net: weights, architecture, training record",
     )
 )
+
+RUN = register_schema(
+    Schema(
+        name="dex.run",
+        version=1,
+        producer="dex train --task TASK --init MODE --out OUT.zarr",
+        arrays={
+            # Policy weights under policy/<state-dict name>, Adam's state under optimizer/...
+            "curve/step": ArraySpec(("point",), "int64"),  # env steps when evaluated
+            "curve/success": ArraySpec(("point",), "float64"),  # test success rate
+            "curve/progress": ArraySpec(("point",), "float64"),  # mean final progress
+            "curve/return": ArraySpec(("point",), "float64"),  # mean undiscounted return
+            "curve/length": ArraySpec(("point",), "float64"),  # mean episode length
+        },
+        description="a PPO training run: policy weights, optimizer state, its config and inputs, "
+        "and the learning curve on fixed test episodes",
+    )
+)
+
+EVAL = register_schema(
+    Schema(
+        name="dex.eval",
+        version=1,
+        producer="dex evaluate RUN.zarr --out OUT.zarr",
+        arrays={
+            "instance": ArraySpec(("episode",), "int32"),
+            "placement_seed": ArraySpec(("episode",), "int32"),
+            "reset_seed": ArraySpec(("episode",), "int64"),
+            "planned": ArraySpec(("episode",), "bool"),  # a grasp was planned (grasp-based modes)
+            "success": ArraySpec(("episode",), "bool"),
+            "progress": ArraySpec(("episode",), "float64"),  # at the episode's end
+            "return": ArraySpec(("episode",), "float64"),
+            "length": ArraySpec(("episode",), "int32"),
+        },
+        description="a policy's deterministic evaluation: per-episode outcome on fixed episodes, "
+        "per-object and per-task success in meta",
+    )
+)

@@ -139,7 +139,7 @@ def _jobs(spec: DataSpec, indices: Sequence[int], workers: int) -> list[tuple[Da
 
 
 @contextmanager
-def _worker_env() -> Iterator[None]:
+def worker_env() -> Iterator[None]:
     """Set the workers' environment while they are spawned (they inherit it), then restore."""
     saved = {k: os.environ.get(k) for k in _WORKER_ENV}
     os.environ.update(_WORKER_ENV)
@@ -173,7 +173,7 @@ def run_jobs(fn: Callable[[J], R], jobs: Sequence[J], workers: int,
         return
     # spawn, not fork: the parent may hold torch threads and pybullet clients.
     ctx = multiprocessing.get_context("spawn")
-    with _worker_env():
+    with worker_env():
         pool = ctx.Pool(min(workers, len(jobs)))
     try:
         yield from pool.imap_unordered(fn, jobs)

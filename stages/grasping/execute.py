@@ -118,6 +118,8 @@ class GraspExecution:
         object_turned_rad: how far it turned.
         knocked: the object moved or turned past ``ExecuteSettings``' thresholds.
         steps: control steps taken (50 Hz).
+        targets: (22,) the joint targets the motors hold at the end (arm at the grasp, each
+            finger where the close left it): what a controller that keeps the grasp sends.
     """
 
     finger_groups: tuple[str, ...]
@@ -136,6 +138,7 @@ class GraspExecution:
     object_turned_rad: float
     knocked: bool
     steps: int
+    targets: NDArray[np.float64]
 
     @property
     def grasped(self) -> bool:
@@ -383,4 +386,5 @@ def execute_grasp(world: World, pregrasp_qpos: ArrayLike, grasp_qpos: ArrayLike,
         object_turned_rad=turned,
         knocked=moved > s.knocked_m or turned > s.knocked_rad,
         steps=steps,
+        targets=targets.copy(),
     )

@@ -70,6 +70,7 @@ class PointCloudStateExtractor(BaseFeaturesExtractor):
         state_keys: observation keys flattened and concatenated into the state MLP's input.
         backbone: a ``dex pretrain`` model whose point backbone initialises the point branch.
         gather_max: see :class:`SmallPointNet` (exact; faster training).
+        pick_bf16: see :class:`SmallPointNet` (winners by a bfloat16 matmul; faster still).
     """
 
     def __init__(
@@ -81,6 +82,7 @@ class PointCloudStateExtractor(BaseFeaturesExtractor):
         state_keys: Sequence[str] = STATE_KEYS,
         backbone: str | os.PathLike[str] | None = None,
         gather_max: bool = True,
+        pick_bf16: bool = False,
     ) -> None:
         spaces = observation_space.spaces
         self.point_keys = tuple(k for k in point_keys if k in spaces)
@@ -94,7 +96,7 @@ class PointCloudStateExtractor(BaseFeaturesExtractor):
         state_in = sum(math.prod(spaces[k].shape) for k in self.state_keys)
         state_out = state_dims[-1] if self.state_keys else 0
         super().__init__(observation_space, features_dim=point_dims[-1] + state_out)
-        self.point_net = SmallPointNet(point_dims, gather_max=gather_max)
+        self.point_net = SmallPointNet(point_dims, gather_max=gather_max, pick_bf16=pick_bf16)
         self.state_mlp: nn.Module | None = None
         if self.state_keys:
             layers: list[nn.Module] = []

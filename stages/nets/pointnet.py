@@ -64,17 +64,24 @@ class PointMLP(nn.Module):
         return self.net[:-1](x)
 
 
-def max_pooled(mlp: PointMLP, x: torch.Tensor, gather: bool = True) -> torch.Tensor:
+def max_pooled(mlp: PointMLP, x: torch.Tensor, gather: bool = True,
+               pick_bf16: bool = False) -> torch.Tensor:
     """``mlp(x).max(dim=1).values`` for (B, N, D) ``x``: (B, C).
 
     With ``gather`` and gradients on, each channel's winning point is found without gradients
     and the features are recomputed, with gradients, at the winners only: the same value and
     the same gradient (max-pooling routes it to the winner alone), without a (B, N, C) graph.
+    ``pick_bf16`` finds the winners with bfloat16 matmuls (the value and gradient at the
+    winners stay float32; where two points nearly tie, the runner-up may be taken).
     """
     if not (gather and torch.is_grad_enabled()):
         return mlp(x).max(dim=1).values
     with torch.no_grad():
-        winner = mlp(x).argmax(dim=1)  # (B, C): the point each channel takes
+        if pick_bf16:
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                winner = mlp(x).argmax(dim=1)
+        else:
+            winner = mlp(x).argmax(dim=1)  # (B, C): the point each channel takes
     at = torch.gather(x, 1, winner.unsqueeze(-1).expand(-1, -1, x.shape[-1]))  # (B, C, D)
     hidden = mlp.hidden(at)  # (B, C, H): channel c's hidden features at its winning point
     last: nn.Linear = mlp.net[-1]
@@ -93,17 +100,19 @@ class SmallPointNet(nn.Module):
     Input (B, N, 3) points, output (B, dims[-1]).
     """
 
-    def __init__(self, dims: Sequence[int] = (64, 256), gather_max: bool = True) -> None:
+    def __init__(self, dims: Sequence[int] = (64, 256), gather_max: bool = True,
+                 pick_bf16: bool = False) -> None:
         super().__init__()
         self.mlp = PointMLP((3, *dims))
         self.gather_max = gather_max
+        self.pick_bf16 = pick_bf16
 
     @property
     def out_dim(self) -> int:
         return self.mlp.dims[-1]
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
-        return max_pooled(self.mlp, points, gather=self.gather_max)
+        return max_pooled(self.mlp, points, gather=self.gather_max, pick_bf16=self.pick_bf16)
 
 
 @dataclass(frozen=True)

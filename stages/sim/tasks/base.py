@@ -41,12 +41,13 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from stages.core.errors import ConfigError
+from stages.sim.bullet import p
 from stages.sim.cameras import Camera, crop_box, rl_camera
 from stages.sim.objects import N_INSTANCES, ObjectInstance, get_instance, list_partnet_instances
 from stages.sim.pointcloud import sample_cloud
 from stages.sim.robots.kinematics import IMAGINED_LINKS, POINTS_PER_LINK
 from stages.sim.scene import placement_rng
-from stages.sim.tasks.config import FIXED_ARM_QPOS, TASK_RULES, EnvConfig
+from stages.sim.tasks.config import FINGER_SURFACE_MAX_M, FIXED_ARM_QPOS, TASK_RULES, EnvConfig
 from stages.sim.tasks.control import (
     ACTION_DIM,
     ARM_DOF,
@@ -201,6 +202,9 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         world.set_functional_q(inst.start_q)
         qpos = self._fixed_qpos if row is None else self.inits.qpos[self.cfg.init_mode][row]
         world.robot.reset_joints(qpos)
+        self._hand_start = np.asarray(qpos[ARM_DOF:], dtype=np.float64).copy()
+        if row is not None and self.cfg.init_mode == "grasp" and self.cfg.grasp_start == "execute":
+            self._hand_start = self._execute_grasp(row)
         world.refresh_contacts()
         self.camera = self._base_camera.jittered(self.np_random)
         self.t = 0
@@ -222,7 +226,7 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         jacobian = world.palm_jacobian(prev.q)
         qvel = arm_qvel(twist_from_action(a, self.cfg.control), jacobian, self.cfg.control)
         targets = np.concatenate([prev.q[:ARM_DOF] + qvel * self._dt,
-                                  hand_targets(a, self._hand_lower, self._hand_upper)])
+                                  self._hand_targets(a)])
         self.t += 1
         if not np.all(np.isfinite(targets)):  # the state went bad outside a step
             return self._blow_up("non-finite arm Jacobian")
@@ -238,6 +242,43 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         truncated = self.t >= self.cfg.horizon
         info = {**status, **terms, **self.episode, "sim_unstable": False, **self._labels_info()}
         return obs, float(terms["reward"]), False, truncated, info
+
+    def _tip_part_distances(self) -> NDArray[np.float64]:
+        """(4,) each finger's distal link's closest distance to the functional part (0 in
+        contact), at most `FINGER_SURFACE_MAX_M`. The tip frames themselves have no shape: the
+        distance is their parent's, the link with the fingertip's collision capsule."""
+        world = self.world
+        robot = world.robot
+        if getattr(self, "_distal_links", None) is None:
+            self._distal_links = [p.getJointInfo(robot.body_id, tip, physicsClientId=world.client)[16]
+                                  for tip in robot.tip_links.tolist()]
+        out = np.full(len(robot.tip_links), FINGER_SURFACE_MAX_M)
+        for i, tip in enumerate(self._distal_links):
+            for link in world.functional_links:
+                hits = p.getClosestPoints(robot.body_id, world.object_id, FINGER_SURFACE_MAX_M,
+                                          linkIndexA=tip, linkIndexB=link,
+                                          physicsClientId=world.client)
+                for h in hits:
+                    out[i] = min(out[i], max(float(h[8]), 0.0))
+        return out
+
+    def _execute_grasp(self, row: int) -> NDArray[np.float64]:
+        """Approach and close the planned grasp of inits row ``row`` (``grasp_start="execute"``);
+        return the hand's joint targets at the end, the start of the relative hand action."""
+        from stages.grasping.execute import execute_grasp
+
+        inits = self.inits
+        done = execute_grasp(self.world, inits.pregrasp_qpos[row], inits.qpos["grasp"][row],
+                             int(inits.hand_type[row]))
+        return np.clip(done.targets[ARM_DOF:], self._hand_lower, self._hand_upper)
+
+    def _hand_targets(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The 16 hand joint targets of a clipped action (absolute or relative, see EnvConfig)."""
+        if self.cfg.hand_action == "absolute":
+            return hand_targets(a, self._hand_lower, self._hand_upper)
+        half = 0.5 * (self._hand_upper - self._hand_lower)
+        return np.clip(self._hand_start + self.cfg.hand_action_scale * a[ARM_DOF:] * half,
+                       self._hand_lower, self._hand_upper)
 
     def close(self) -> None:
         if getattr(self, "world", None) is not None:
@@ -311,7 +352,8 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     def _reward_terms(self, sim: _SimState, prev: _SimState, status: dict[str, Any]) -> dict[str, float]:
         """Every term of R = alpha r_in + beta r_co + eta r_re (config.py gives the reading)."""
         rc, hand = self.cfg.reward, sim.hand
-        distances = np.linalg.norm(hand.tips - sim.part.goal_point, axis=1)
+        distances = (self._tip_part_distances() if rc.finger_target == "part_surface"
+                     else np.linalg.norm(hand.tips - sim.part.goal_point, axis=1))
         r_finger = float(np.minimum(-distances, rc.finger_lambda).sum())
         palm_turn = hand.palm_rot @ self._palm_R0.T
         part_turn = sim.part.link_rot @ self._part_R0.T

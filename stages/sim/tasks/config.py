@@ -47,11 +47,16 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from stages.core.errors import ConfigError, UnknownNameError
+from stages.core.errors import ConfigError, UnknownNameError, check_range
 from stages.sim.objects import check_split
 
 INIT_MODES: tuple[str, ...] = ("fixed", "grasp", "mgp", "mgpr")
 WORKSPACES: tuple[str, ...] = ("normal", "big")
+HAND_ACTIONS: tuple[str, ...] = ("absolute", "relative")
+GRASP_STARTS: tuple[str, ...] = ("teleport", "execute")
+FINGER_TARGETS: tuple[str, ...] = ("goal_point", "part_surface")
+# Fingertips farther than this from the functional part count as this far (part_surface).
+FINGER_SURFACE_MAX_M = 0.5
 
 
 @dataclass(frozen=True)
@@ -72,8 +77,15 @@ class RewardConfig:
     palm_motion_weight: float = 1.0  # weight of |G_{t+1} - G_t| in r_robot (the paper's 1)
     arm_qvel_weight: float = 1.0  # weight of q_vel in r_robot (the paper's 1)
     collision_weight: float = 1.0  # weight of each colliding arm link in r_en (the paper's 1)
+    # X_object of r_finger: "goal_point" (the part's red ball) or "part_surface" (each
+    # fingertip's closest point on the functional part, pybullet's closest points).
+    finger_target: str = "goal_point"
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name != "finger_target":
+                check_range(f"reward.{f.name}", getattr(self, f.name))
+        _check_choice("finger_target", self.finger_target, FINGER_TARGETS)
         if self.finger_lambda > 0:
             raise ConfigError(f"finger_lambda must be <= 0 (a ceiling on -distance), got "
                               f"{self.finger_lambda}")
@@ -158,6 +170,16 @@ class EnvConfig:
             16 of 24, 18 at 50) at about 0.7x the physics cost, 1.2-1.5x the env steps/s.
         max_object_speed_mps: faster than this, the simulation has blown up (truncate).
         max_joint_speed_radps: a robot or object joint faster than this has blown up.
+        hand_action: "absolute" (DexArt: the 16 hand values are joint targets, -1..1 onto each
+            joint's range, so an action of 0 is mid-range) or "relative" (targets are the
+            episode's start targets plus ``hand_action_scale`` x the value x the joint's
+            half-range, so an action of 0 holds the start hand: the planned grasp B, closed).
+        hand_action_scale: the relative action's reach, as a fraction of each joint's half-range.
+        grasp_start: how the "grasp" mode starts: "teleport" (the robot set to the planned joints,
+            the hand open around the part at B, touching nothing) or "execute" (from the plan's
+            pre-grasp, approach and close the hand on the part as `stages.grasping.execute`
+            does, in the env's physics, before the episode's first step; about 75 control steps
+            that are not counted as env steps).
     """
 
     split: str = "train"
@@ -177,9 +199,17 @@ class EnvConfig:
     # objects under 1 m/s); an exploding contact or a NaN gives far more.
     max_object_speed_mps: float = 20.0
     max_joint_speed_radps: float = 1000.0
+    hand_action: str = "absolute"
+    hand_action_scale: float = 0.5
+    grasp_start: str = "teleport"
 
     def __post_init__(self) -> None:
         check_split(self.split)
+        _check_choice("hand_action", self.hand_action, HAND_ACTIONS)
+        _check_choice("grasp_start", self.grasp_start, GRASP_STARTS)
+        check_range("hand_action_scale", self.hand_action_scale, low=0.0, high=2.0, low_open=True)
+        check_range("max_object_speed_mps", self.max_object_speed_mps, low=0.0, low_open=True)
+        check_range("max_joint_speed_radps", self.max_joint_speed_radps, low=0.0, low_open=True)
         _check_choice("workspace", self.workspace, WORKSPACES)
         _check_choice("init_mode", self.init_mode, INIT_MODES)
         if self.init_mode != "fixed" and self.inits_path is None:

@@ -41,6 +41,8 @@ class InitialGrasps:
     palm_pose: NDArray[np.float64]  # (N, 4, 4) palm_center frame, robot base frame
     qpos: dict[str, NDArray[np.float64]]  # init mode -> (N, 22)
     valid: NDArray[np.bool_]  # (N,)
+    pregrasp_qpos: NDArray[np.float64]  # (N, 22) the grasp's approach start
+    hand_type: NDArray[np.int8]  # (N,) HandType of the grasp
 
     @classmethod
     def read(cls, path: Path, task: str, split: str) -> InitialGrasps:
@@ -54,7 +56,8 @@ class InitialGrasps:
         qpos = {mode: art.load(name).astype(np.float64) for mode, name in QPOS_ARRAY.items()}
         return cls(Path(path), task, split, art.load("instance"), art.load("seed"),
                    art.load("object_xyz"), art.load("object_yaw"), art.load("palm_pose"), qpos,
-                   art.load("valid").astype(bool))
+                   art.load("valid").astype(bool), art.load("pregrasp_qpos").astype(np.float64),
+                   art.load("hand_type"))
 
     def rows(self, instances: tuple[int, ...]) -> NDArray[np.intp]:
         """Valid rows whose instance is one of ``instances``; raises if there is none."""

@@ -1,0 +1,145 @@
+"""Phase two's settings in one place: the PPO hyperparameters and the task env options it trains on.
+
+Every field is a `dex train` flag of the same name (``--n-steps``, ``--hand-action`` ...); the
+whole `RLSettings` is stored in the run artifact, so a run says exactly what it trained with.
+
+Defaults, and where they come from (dexart-benchmark.md: DexArt's PPO; ppo-on-cpu.md: costs on
+this machine; README "Phase two" for the runs behind each choice):
+
+* PPO as DexArt: clip 0.2, gamma 0.99, lambda 0.95, entropy 0, value 0.5, grad-norm 0.5, batch
+  500, 10 epochs; heads 64-64 ReLU on the shared smallpn + state-MLP features.
+* ``n_envs`` 4 env worker processes x ``n_steps`` 500 = 2000 samples per update (DexArt: 10 x
+  2000): on 2 cores, 4 processes keep both cores busy while the policy's rollout inference runs,
+  and an update every 2000 steps gives 50 updates in 0.1 M steps.
+* ``lr`` 3e-4 (DexArt 1e-4, whose 20000-sample rollouts average over more).
+* ``norm_reward``: returns scaled by a running estimate of their spread (SB3's VecNormalize,
+  rewards only), which kept the first runs from collapsing.
+* ``hand_action`` "relative", ``grasp_start`` "execute": an action of 0 holds the hand closed on
+  the planned grasp; with DexArt's absolute targets an action of 0 opens the hand to mid-range
+  at the first step and the grasp prior is thrown away.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from stages.core.errors import ConfigError, check_range
+from stages.sim.tasks.config import (
+    FINGER_TARGETS,
+    GRASP_STARTS,
+    HAND_ACTIONS,
+    INIT_MODES,
+    WORKSPACES,
+    _check_choice,
+)
+
+
+@dataclass(frozen=True)
+class RLSettings:
+    """PPO and environment settings of one training run (see the module docstring).
+
+    Attributes:
+        n_envs: env worker processes (one torch thread each).
+        n_steps: env steps per worker per rollout; a rollout is ``n_envs * n_steps`` samples.
+        batch_size: samples per minibatch.
+        n_epochs: passes over each rollout.
+        lr: Adam learning rate (constant).
+        gamma: discount.
+        gae_lambda: GAE's lambda.
+        clip_range: PPO's ratio clip.
+        ent_coef: entropy bonus weight.
+        vf_coef: value loss weight.
+        max_grad_norm: gradient norm clip.
+        log_std_init: initial log standard deviation of the Gaussian policy (action noise).
+        norm_reward: scale rewards by the running spread of the discounted return.
+        update_threads: torch threads during the PPO update (the rollout uses one, the envs wait).
+        pick_bf16: find the max-pool's winning points with a bfloat16 matmul (value and gradient
+            stay float32; near-ties may pick the runner-up point), ppo-on-cpu.md's fastest
+            variant that keeps every point and epoch.
+        hand_action: the env's hand action, "absolute" (DexArt) or "relative" to the start.
+        hand_action_scale: the relative action's reach (fraction of each joint's half-range).
+        grasp_start: "teleport" or "execute" (close the planned grasp before the first step).
+        finger_target: what r_finger measures each fingertip's distance to: "goal_point" (the
+            part's red ball, as the paper) or "part_surface" (the closest point of the
+            functional part).
+        horizon: env steps per episode (DexArt 250).
+        solver_iterations: pybullet solver iterations per physics step.
+        workspace: placement area while training: "normal" or "big" (16x).
+    """
+
+    n_envs: int = 4
+    n_steps: int = 500
+    batch_size: int = 500
+    n_epochs: int = 10
+    lr: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    log_std_init: float = 0.0
+    norm_reward: bool = True
+    update_threads: int = 2
+    pick_bf16: bool = True
+    hand_action: str = "relative"
+    hand_action_scale: float = 0.5
+    grasp_start: str = "execute"
+    finger_target: str = "goal_point"
+    horizon: int = 250
+    solver_iterations: int = 50
+    workspace: str = "normal"
+
+    def __post_init__(self) -> None:
+        ints = {"n_envs": (1, 64), "n_steps": (2, 100_000), "batch_size": (2, 1_000_000),
+                "n_epochs": (1, 1000), "update_threads": (1, 64), "horizon": (1, 100_000),
+                "solver_iterations": (1, 1000)}
+        for name, (low, high) in ints.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"{name} must be an integer, got {value!r}")
+            check_range(name, value, low=low, high=high)
+        check_range("lr", self.lr, low=0.0, high=1.0, low_open=True)
+        check_range("gamma", self.gamma, low=0.0, high=1.0)
+        check_range("gae_lambda", self.gae_lambda, low=0.0, high=1.0)
+        check_range("clip_range", self.clip_range, low=0.0, low_open=True)
+        check_range("ent_coef", self.ent_coef, low=0.0)
+        check_range("vf_coef", self.vf_coef, low=0.0)
+        check_range("max_grad_norm", self.max_grad_norm, low=0.0, low_open=True)
+        check_range("log_std_init", self.log_std_init, low=-10.0, high=2.0)
+        check_range("hand_action_scale", self.hand_action_scale, low=0.0, high=2.0, low_open=True)
+        _check_choice("hand_action", self.hand_action, HAND_ACTIONS)
+        _check_choice("grasp_start", self.grasp_start, GRASP_STARTS)
+        _check_choice("finger_target", self.finger_target, FINGER_TARGETS)
+        _check_choice("workspace", self.workspace, WORKSPACES)
+        if (self.n_envs * self.n_steps) % self.batch_size:
+            raise ConfigError(f"the rollout (n_envs x n_steps = {self.n_envs * self.n_steps}) must "
+                              f"be a multiple of batch_size {self.batch_size}; change --n-steps or "
+                              "--batch-size")
+
+    @property
+    def rollout(self) -> int:
+        return self.n_envs * self.n_steps
+
+    def env_options(self) -> dict[str, Any]:
+        """The `EnvConfig` fields these settings fix (the init mode and split come per env)."""
+        from stages.sim.tasks.config import RewardConfig
+
+        return {"hand_action": self.hand_action, "hand_action_scale": self.hand_action_scale,
+                "grasp_start": self.grasp_start, "horizon": self.horizon,
+                "solver_iterations": self.solver_iterations,
+                "reward": RewardConfig(finger_target=self.finger_target)}
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> RLSettings:
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in values.items() if k in known})
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def check_init_mode(mode: str) -> str:
+    _check_choice("init mode", mode, INIT_MODES)
+    return mode

@@ -1,0 +1,200 @@
+"""Deterministic evaluation of a policy on fixed episodes, in parallel, the same for any worker count.
+
+An episode is ``(instance, placement seed, reset seed)``: the object and its placement, and the
+seed of the env's own draws (the RL camera's jitter, the cloud's subsampling and noise). The
+policy acts deterministically (the Gaussian's mean), the env rebuilds its simulation at every
+reset, and each worker runs torch on one thread, so an episode's outcome depends on the episode
+and the weights alone: the same numbers for 1 or N workers and on every run.
+
+The episodes of a split (`episodes_for`): for each instance, the first ``per_object`` placements
+of the inits artifact planned for that split (in placement order), so every init mode, the
+fixed start included, is evaluated on the same placements. A placement where the grasp prior
+found no grasp (``valid`` False) is a failure of the grasp-based modes, counted, not skipped.
+Without an inits artifact (fixed start only) the placements are seeds 0, 1, ... per instance.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stages.core.errors import ConfigError
+from stages.core.seeding import derive_seed
+
+# Per episode, what an evaluation records (arrays of a dex.eval artifact and of a run's curve).
+RESULT_KEYS: tuple[str, ...] = ("success", "progress", "max_progress", "return", "length",
+                                "grasped", "sim_unstable")
+
+
+@dataclass(frozen=True)
+class Episode:
+    instance: int
+    placement_seed: int
+    reset_seed: int
+    planned: bool = True  # the grasp prior found a grasp for this placement (grasp-based modes)
+
+
+def episodes_for(task: str, split: str, init_mode: str, inits: Path | None, per_object: int,
+                 seed: int, instances: Sequence[int] | None = None) -> list[Episode]:
+    """The fixed evaluation episodes of a split (see the module docstring)."""
+    from stages.sim.objects import N_INSTANCES
+
+    if per_object < 1:
+        raise ConfigError(f"episodes per object must be >= 1, got {per_object}")
+    chosen = list(instances) if instances is not None else list(range(N_INSTANCES[split]))
+    grasp_based = init_mode != "fixed"
+    episodes: list[Episode] = []
+    if inits is None:
+        if grasp_based:
+            raise ConfigError(f"init mode {init_mode!r} is evaluated from planned grasps; pass the "
+                              f"{split} inits (dex plan-inits --split {split})")
+        for i in chosen:
+            for s in range(per_object):
+                episodes.append(Episode(i, s, _reset_seed(seed, i, s)))
+        return episodes
+    from stages.sim.tasks.inits import InitialGrasps
+
+    grasps = InitialGrasps.read(inits, task, split)
+    for i in chosen:
+        rows = np.flatnonzero(grasps.instance == i)
+        rows = rows[np.argsort(grasps.seed[rows], kind="stable")]
+        if len(rows) < per_object:
+            raise ConfigError(f"{inits} has {len(rows)} placements of {split} instance {i}; "
+                              f"{per_object} episodes per object need {per_object}: plan more with "
+                              f"`dex plan-inits --split {split} --n {per_object * len(chosen)}` or "
+                              "ask for fewer episodes")
+        for r in rows[:per_object]:
+            s = int(grasps.seed[r])
+            planned = bool(grasps.valid[r]) or not grasp_based
+            episodes.append(Episode(i, s, _reset_seed(seed, i, s), planned))
+    return episodes
+
+
+def _reset_seed(seed: int, instance: int, placement_seed: int) -> int:
+    return derive_seed("evaluate", seed, instance, placement_seed) % (2**31)
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """What a worker needs to act: the env's options and the policy's weights."""
+
+    task: str
+    env_kwargs: dict[str, Any]
+    weights: dict[str, np.ndarray]
+
+
+_CACHE: dict[str, Any] = {}
+
+
+def _env_and_policy(spec: PolicySpec) -> tuple[Any, Any]:
+    from stages.core.jsonable import canonical_json, to_jsonable
+    from stages.rl.envs import make_env
+    from stages.rl.policy import inference_policy, load_state_arrays
+
+    key = spec.task + canonical_json(to_jsonable(spec.env_kwargs))
+    if _CACHE.get("key") != key:
+        if "env" in _CACHE:
+            _CACHE["env"].close()
+        env = make_env(spec.task, spec.env_kwargs)
+        _CACHE.update(key=key, env=env,
+                      policy=inference_policy(env.observation_space, env.action_space, spec.weights))
+    load_state_arrays(_CACHE["policy"], spec.weights)
+    return _CACHE["env"], _CACHE["policy"]
+
+
+def run_episode(env: Any, policy: Any, episode: Episode, frame: Any = None) -> dict[str, float]:
+    """One deterministic episode; ``frame(env, info)`` is called after the reset and each step."""
+    import torch
+
+    obs, info = env.reset(seed=episode.reset_seed,
+                          options={"instance": episode.instance, "placement_seed": episode.placement_seed})
+    if frame is not None:
+        frame(env, info)
+    total, steps, grasped, max_progress = 0.0, 0, False, float(info["progress"])
+    done = False
+    while not done:
+        with torch.no_grad():
+            action, _ = policy.predict(obs, deterministic=True)
+        obs, reward, terminated, truncated, info = env.step(action)
+        total += float(reward)
+        steps += 1
+        grasped = grasped or bool(info["grasped"])
+        max_progress = max(max_progress, float(info["progress"]))
+        done = terminated or truncated
+        if frame is not None:
+            frame(env, info)
+    return {"success": float(info["success_ever"]), "progress": float(info["progress"]),
+            "max_progress": max_progress, "return": total, "length": float(steps),
+            "grasped": float(grasped), "sim_unstable": float(info["sim_unstable"])}
+
+
+def _unplanned() -> dict[str, float]:
+    return {"success": 0.0, "progress": 0.0, "max_progress": 0.0, "return": 0.0, "length": 0.0,
+            "grasped": 0.0, "sim_unstable": 0.0}
+
+
+def _run_chunk(job: tuple[PolicySpec, list[tuple[int, Episode]]]) -> list[tuple[int, dict[str, float]]]:
+    import torch
+
+    spec, chunk = job
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        env, policy = _env_and_policy(spec)
+        return [(k, run_episode(env, policy, ep) if ep.planned else _unplanned()) for k, ep in chunk]
+    finally:
+        torch.set_num_threads(threads)
+
+
+class Evaluator:
+    """Runs episodes with a policy's weights in ``workers`` processes (kept between calls)."""
+
+    def __init__(self, workers: int = 1) -> None:
+        if workers < 1:
+            raise ConfigError(f"--workers must be >= 1, got {workers}")
+        self.workers = workers
+        self._pool: Any = None
+
+    def run(self, spec: PolicySpec, episodes: Sequence[Episode],
+            desc: str = "") -> dict[str, np.ndarray]:
+        """Per-episode results as arrays (`RESULT_KEYS`), in the order of ``episodes``."""
+        from stages.core.progress import progress
+
+        indexed = list(enumerate(episodes))
+        n_chunks = max(1, min(len(indexed), self.workers * 4))
+        chunks = [indexed[k::n_chunks] for k in range(n_chunks)]
+        jobs = [(spec, c) for c in chunks if c]
+        results: dict[int, dict[str, float]] = {}
+        if self.workers == 1:
+            done = map(_run_chunk, jobs)
+        else:
+            if self._pool is None:
+                from stages.datasets.parallel import worker_env
+
+                with worker_env():
+                    self._pool = multiprocessing.get_context("spawn").Pool(self.workers)
+            done = self._pool.imap_unordered(_run_chunk, jobs)
+        for part in progress(done, total=len(jobs), desc=desc or "episodes"):
+            results.update(part)
+        return {key: np.array([results[k][key] for k in range(len(indexed))], dtype=np.float64)
+                for key in RESULT_KEYS}
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+        if "env" in _CACHE:
+            _CACHE.pop("env").close()
+            _CACHE.clear()
+
+    def __enter__(self) -> Evaluator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

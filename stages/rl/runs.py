@@ -1,0 +1,102 @@
+"""Run artifacts (``dex.run``): a PPO run's weights, optimizer state, config and learning curve.
+
+Layout::
+
+    policy/<state-dict name>       the policy's weights (float32), one array each
+    optimizer/<param>/<key>        Adam's moments and step, one array each (for --resume)
+    curve/step                     (point,) env steps at each evaluation
+    curve/success ... curve/length (point,) test success rate, mean final progress, return, length
+    curve/max_progress, curve/grasped           (point,) mean best progress, share ever grasped
+    curve/train_success, curve/train_progress   (point,) the training episodes finished since
+    curve/train_episodes                        the previous point (stochastic policy)
+    meta: task, init_mode, seed, steps, target_steps, complete, settings (RLSettings), eval
+          (split, episodes per object, seed, instances), return_rms (reward normaliser),
+          optimizer scalars, observation/action shapes
+    header provenance (unhashed): wall seconds, evaluation seconds and env steps/s per point
+
+Nothing in it is pickled: `read_run` builds the policy from the stored settings and loads
+the arrays, so opening a run never runs code from the file. A checkpoint is the same artifact,
+``complete`` False, at a hidden sibling of the output (`checkpoint_path`).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stages.core.artifacts import Artifact, ArtifactWriter, read_artifact
+from stages.core.schemas import RUN
+
+CURVE_KEYS: tuple[str, ...] = ("success", "progress", "max_progress", "return", "length",
+                               "grasped", "train_success", "train_progress", "train_episodes")
+TIMING_KEYS: tuple[str, ...] = ("wall_s", "eval_s", "steps_per_s")
+
+
+def checkpoint_path(out: str | os.PathLike[str]) -> Path:
+    out = Path(out)
+    return out.parent / f".{out.name}.ckpt"
+
+
+def _dims(a: np.ndarray) -> tuple[str, ...]:
+    return {0: (), 1: ("out",), 2: ("out", "in")}.get(a.ndim, tuple(f"d{k}" for k in range(a.ndim)))
+
+
+@dataclass
+class RunState:
+    """Everything a run artifact holds, in memory."""
+
+    meta: dict[str, Any]
+    policy: dict[str, np.ndarray]
+    optimizer: dict[str, np.ndarray] = field(default_factory=dict)
+    curve: list[dict[str, float]] = field(default_factory=list)  # CURVE_KEYS + step
+    timing: list[dict[str, float]] = field(default_factory=list)  # TIMING_KEYS per point
+
+    @property
+    def steps(self) -> int:
+        return int(self.meta.get("steps", 0))
+
+    def curve_array(self, key: str) -> np.ndarray:
+        return np.array([p[key] for p in self.curve], dtype=np.float64)
+
+
+def write_run(out: str | os.PathLike[str], state: RunState, *, config: Any,
+              inputs: list[Artifact], provenance: dict[str, Any], overwrite: bool) -> Artifact:
+    """Write ``state`` as a ``dex.run`` artifact (atomically) and return it read back."""
+    with ArtifactWriter(out, schema=RUN.name, stage="train", config=config, inputs=inputs,
+                        overwrite=overwrite) as w:
+        for name, value in state.policy.items():
+            w.array(f"policy/{name}", np.asarray(value), dims=_dims(np.asarray(value)))
+        for name, value in state.optimizer.items():
+            w.array(f"optimizer/{name}", np.asarray(value), dims=_dims(np.asarray(value)))
+        w.array("curve/step", np.array([int(p["step"]) for p in state.curve], dtype=np.int64),
+                dims=("point",))
+        for key in CURVE_KEYS:
+            w.array(f"curve/{key}", state.curve_array(key), dims=("point",))
+        w.meta.update(state.meta, policy_arrays=sorted(state.policy),
+                      optimizer_arrays=sorted(state.optimizer))
+        w.provenance.update(provenance, curve={k: [t[k] for t in state.timing] for k in TIMING_KEYS})
+    return read_artifact(out, RUN.name)
+
+
+def read_run(path: str | os.PathLike[str]) -> tuple[RunState, Artifact]:
+    """A run artifact's contents (no code is run: arrays and JSON only)."""
+    art = read_artifact(path, RUN.name)
+    meta = dict(art.meta)
+    policy = {n: art.load(f"policy/{n}") for n in meta.pop("policy_arrays", [])}
+    optimizer = {n: art.load(f"optimizer/{n}") for n in meta.pop("optimizer_arrays", [])}
+    steps = art.load("curve/step")
+    values = {k: art.load(f"curve/{k}") for k in CURVE_KEYS}
+    curve = [{"step": int(s), **{k: float(values[k][i]) for k in CURVE_KEYS}}
+             for i, s in enumerate(steps)]
+    timing_cols = (art.header.get("provenance") or {}).get("curve", {})
+    timing = [{k: _float(timing_cols.get(k, [None] * len(curve))[i]) for k in TIMING_KEYS}
+              for i in range(len(curve))]
+    return RunState(meta, policy, optimizer, curve, timing), art
+
+
+def _float(value: Any) -> float:
+    return float("nan") if value is None else float(value)

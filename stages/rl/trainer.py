@@ -1,0 +1,270 @@
+"""PPO training with upstream stable-baselines3: rollouts in env workers, the update on both cores,
+a learning curve on fixed test episodes, checkpoints and resume.
+
+Thread placement (ppo-on-cpu.md): the rollout's policy inference runs on one torch thread while
+the ``n_envs`` worker processes step the physics; during ``PPO.train()`` the envs wait and the
+update takes ``update_threads`` (a callback switches at each rollout's start and end).
+
+At every rollout start that reaches the next multiple of ``eval_every`` env steps (and at step
+0), the current policy is evaluated deterministically on the fixed test episodes
+(`stages.rl.evaluation`) and a curve point is appended; at every ``checkpoint_every`` a
+checkpoint (a ``dex.run`` artifact with ``complete`` False) replaces the previous one. A resumed
+run loads the checkpoint's weights, Adam state, reward normaliser and curve and continues its
+step count, so the curve has neither a gap nor a duplicate point. SB3 starts the envs afresh on
+resume (their episodes in flight are lost; the rollout buffer is empty at a checkpoint).
+"""
+
+from __future__ import annotations
+
+import logging
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stages.core.artifacts import Artifact
+from stages.rl.config import RLSettings
+from stages.rl.evaluation import Episode, Evaluator, PolicySpec
+from stages.rl.runs import RunState, checkpoint_path, read_run, write_run
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class RunSpec:
+    """One training run: what it trains on and how long."""
+
+    task: str
+    init_mode: str
+    inits: Path | None  # train-split dex.inits (grasp-based modes)
+    test_inits: Path | None  # test-split dex.inits: the curve's placements
+    backbone: Path | None  # dex pretrain model: the point branch's initial weights
+    steps: int
+    seed: int
+    settings: RLSettings
+    eval_every: int
+    eval_per_object: int
+    eval_workers: int
+    checkpoint_every: int
+    tensorboard: Path | None = None
+    progress_bar: bool = True
+    max_wall_s: float = 0.0  # stop (checkpointed) after this much wall time; 0: none
+
+
+class _RunCallback:
+    """Builds SB3's callback lazily (its import is heavy)."""
+
+    @staticmethod
+    def make(trainer: Trainer) -> Any:
+        import torch
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class RunCallback(BaseCallback):
+            def _on_training_start(self) -> None:
+                torch.set_num_threads(1)
+
+            def _on_rollout_start(self) -> None:
+                torch.set_num_threads(1)
+                trainer.at_rollout_start(self.model)
+
+            def _on_rollout_end(self) -> None:
+                torch.set_num_threads(trainer.spec.settings.update_threads)
+
+            def _on_step(self) -> bool:
+                for info in self.locals.get("infos", ()):
+                    ep = info.get("episode")
+                    if ep is not None:
+                        trainer.train_episodes.append((float(info.get("success_ever", 0.0)),
+                                                       float(info.get("progress", 0.0))))
+                return not trainer.stop
+
+        return RunCallback()
+
+
+class Trainer:
+    """Runs one `RunSpec` to ``out``; see the module docstring."""
+
+    def __init__(self, spec: RunSpec, out: Path, config: Any, inputs: list[Artifact],
+                 episodes: list[Episode], resume: bool, overwrite: bool) -> None:
+        self.spec, self.out, self.config, self.inputs = spec, out, config, inputs
+        self.episodes = episodes
+        self.overwrite = overwrite
+        self.ckpt = checkpoint_path(out)
+        self.train_episodes: list[tuple[float, float]] = []
+        self.stop = False
+        self.state = self._resumed() if resume else None
+        self._wall0 = time.perf_counter()
+        self._wall_before = 0.0  # wall seconds of earlier sessions of a resumed run
+        self._eval_s = 0.0
+        if self.state is not None and self.state.timing:
+            self._wall_before = float(self.state.timing[-1]["wall_s"])
+
+    # ---- resume ------------------------------------------------------------------------
+    def _resumed(self) -> RunState | None:
+        for path in (self.ckpt, self.out):
+            if path.exists():
+                state, _ = read_run(path)
+                log.info("resuming %s from %s at %d steps", self.out, path, state.steps)
+                return state
+        return None
+
+    # ---- wall clock --------------------------------------------------------------------
+    def wall_s(self) -> float:
+        return self._wall_before + time.perf_counter() - self._wall0
+
+    # ---- the run -----------------------------------------------------------------------
+    def run(self) -> Artifact:
+        import torch
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.utils import set_random_seed
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        from stages.rl.envs import env_kwargs, vec_env
+        from stages.rl.policy import (
+            load_optimizer_arrays,
+            load_state_arrays,
+            policy_kwargs,
+        )
+
+        spec, s = self.spec, self.spec.settings
+        torch.set_num_threads(1)
+        set_random_seed(spec.seed)
+        kwargs = env_kwargs(spec.task, "train", spec.init_mode, spec.inits, s.env_options(),
+                            s.workspace)
+        self.test_kwargs = env_kwargs(spec.task, "test", spec.init_mode, spec.test_inits,
+                                      s.env_options(), s.workspace)
+        start_steps = 0 if self.state is None else self.state.steps
+        venv = vec_env(spec.task, kwargs, s.n_envs, seed=spec.seed + 1000 * (start_steps // s.rollout))
+        if s.norm_reward:
+            venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=s.gamma)
+        self.evaluator = Evaluator(spec.eval_workers)
+        try:
+            model = PPO(
+                "MultiInputPolicy", venv, learning_rate=s.lr, n_steps=s.n_steps,
+                batch_size=s.batch_size, n_epochs=s.n_epochs, gamma=s.gamma,
+                gae_lambda=s.gae_lambda, clip_range=s.clip_range, ent_coef=s.ent_coef,
+                vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm,
+                policy_kwargs=policy_kwargs(None if self.state else spec.backbone, s.pick_bf16,
+                                            s.log_std_init),
+                tensorboard_log=None if spec.tensorboard is None else str(spec.tensorboard),
+                seed=spec.seed, device="cpu", verbose=0,
+            )
+            if self.state is not None:
+                load_state_arrays(model.policy, self.state.policy)
+                load_optimizer_arrays(model.policy.optimizer, self.state.optimizer,
+                                      self.state.meta.get("optimizer", {}))
+                model.num_timesteps = self.state.steps
+                rms = self.state.meta.get("return_rms")
+                if s.norm_reward and rms:
+                    venv.ret_rms.mean = np.float64(rms["mean"])
+                    venv.ret_rms.var = np.float64(rms["var"])
+                    venv.ret_rms.count = float(rms["count"])
+            else:
+                self.state = RunState(meta={}, policy={})
+            self.model, self.venv = model, venv
+            remaining = spec.steps - model.num_timesteps
+            if remaining > 0:
+                model.learn(remaining, callback=_RunCallback.make(self), reset_num_timesteps=False,
+                            progress_bar=spec.progress_bar and sys.stderr.isatty(),
+                            tb_log_name=self.out.stem)
+            if not self.state.curve or self.state.curve[-1]["step"] != model.num_timesteps:
+                self._evaluate(model)
+            complete = model.num_timesteps >= spec.steps
+            art = self._write(model, self.out if complete else self.ckpt, complete=complete,
+                              overwrite=True if not complete else (self.overwrite or self.out.exists()))
+            if complete and self.ckpt.exists():
+                import shutil
+
+                shutil.rmtree(self.ckpt, ignore_errors=True)
+            return art
+        finally:
+            self.evaluator.close()
+            venv.close()
+
+    def at_rollout_start(self, model: Any) -> None:
+        spec = self.spec
+        steps = model.num_timesteps
+        curve = self.state.curve
+        last = curve[-1]["step"] if curve else None
+        due_eval = last is None or steps >= (last // spec.eval_every + 1) * spec.eval_every
+        if due_eval and steps != last:
+            self._evaluate(model)
+        if steps > 0 and steps % spec.checkpoint_every < spec.settings.rollout:
+            if steps > self.state.meta.get("steps", 0):
+                self._write(model, self.ckpt, complete=False, overwrite=True)
+        if spec.max_wall_s and self.wall_s() > spec.max_wall_s:
+            log.warning("stopping at %d steps: --max-minutes reached; continue with --resume", steps)
+            self._write(model, self.ckpt, complete=False, overwrite=True)
+            self.stop = True
+
+    def _evaluate(self, model: Any) -> None:
+        from stages.rl.policy import state_arrays
+
+        t0 = time.perf_counter()
+        results = self.evaluator.run(PolicySpec(self.spec.task, self.test_kwargs,
+                                                state_arrays(model.policy)), self.episodes,
+                                     desc=f"test episodes at {model.num_timesteps} steps")
+        self._eval_s += time.perf_counter() - t0
+        finished = self.train_episodes
+        self.train_episodes = []
+        point = {"step": int(model.num_timesteps),
+                 **{k: float(np.mean(results[k])) for k in ("success", "progress", "max_progress",
+                                                            "return", "length", "grasped")},
+                 "train_success": float(np.mean([e[0] for e in finished])) if finished else np.nan,
+                 "train_progress": float(np.mean([e[1] for e in finished])) if finished else np.nan,
+                 "train_episodes": float(len(finished))}
+        wall = self.wall_s()
+        timing = self.state.timing
+        prev_step = self.state.curve[-1]["step"] if self.state.curve else point["step"]
+        prev_train = (timing[-1]["wall_s"] - timing[-1]["eval_s"]) if timing else 0.0
+        eval_total = (timing[-1]["eval_s"] if timing else 0.0) + (time.perf_counter() - t0)
+        train_wall = wall - eval_total
+        rate = ((point["step"] - prev_step) / max(train_wall - prev_train, 1e-9)
+                if point["step"] > prev_step else float("nan"))
+        self.state.curve.append(point)
+        timing.append({"wall_s": wall, "eval_s": eval_total, "steps_per_s": rate})
+        log.info("%d steps: test success %.3f, progress %.3f", point["step"], point["success"],
+                 point["progress"])
+        self._echo(point, rate)
+
+    def _echo(self, point: dict[str, float], rate: float) -> None:
+        import typer
+
+        train = ("" if np.isnan(point["train_success"]) else
+                 f", training episodes {int(point['train_episodes'])}: success "
+                 f"{point['train_success']:.2f}, progress {point['train_progress']:.2f}")
+        typer.echo(f"{self.out.name} {point['step']:>8d} steps: test success {point['success']:.3f}, "
+                   f"progress {point['progress']:.3f}, return {point['return']:.1f}{train}; "
+                   f"{rate:.0f} env steps/s", err=True)
+
+    def _write(self, model: Any, path: Path, complete: bool, overwrite: bool) -> Artifact:
+        import stable_baselines3
+
+        from stages.rl.policy import optimizer_arrays, state_arrays
+
+        spec = self.spec
+        opt_arrays, opt_scalars = optimizer_arrays(model.policy.optimizer)
+        self.state.policy = state_arrays(model.policy)
+        self.state.optimizer = opt_arrays
+        rms = getattr(self.venv, "ret_rms", None)
+        self.state.meta = {
+            "task": spec.task, "init_mode": spec.init_mode, "seed": spec.seed,
+            "steps": int(model.num_timesteps), "target_steps": spec.steps, "complete": complete,
+            "settings": spec.settings.to_dict(),
+            "eval": {"split": "test", "episodes_per_object": spec.eval_per_object,
+                     "episodes": len(self.episodes), "every": spec.eval_every},
+            "optimizer": opt_scalars,
+            "return_rms": None if rms is None else {"mean": float(rms.mean), "var": float(rms.var),
+                                                   "count": float(rms.count)},
+            "observation": {k: list(v.shape) for k, v in model.observation_space.spaces.items()},
+            "action_dim": int(model.action_space.shape[0]),
+            "sb3_version": stable_baselines3.__version__,
+        }
+        provenance = {"host": platform.node(), "wall_s": self.wall_s(), "eval_s": self._eval_s,
+                      "python": platform.python_version()}
+        return write_run(path, self.state, config=self.config, inputs=self.inputs,
+                         provenance=provenance, overwrite=overwrite)
