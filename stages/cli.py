@@ -12,6 +12,7 @@ import typer
 from stages import (
     build_hand_table,
     capture_scene,
+    evaluate,
     gen_data,
     inspect,
     map_grasps,
@@ -19,8 +20,10 @@ from stages import (
     plan_inits,
     pretrain,
     propose_grasps,
+    report,
     run,
     segment,
+    show_episode,
     show_grasps,
     show_object,
     show_scene,
@@ -85,3 +88,6 @@ _register("solve-ik", solve_ik)
 _register("plan-inits", plan_inits)
 _register("show-grasps", show_grasps)
 _register("train", train)
+_register("evaluate", evaluate)
+_register("report", report)
+_register("show-episode", show_episode)

@@ -1,0 +1,205 @@
+"""Report training runs: test success against env steps per task and init mode, and a table beside the paper's.
+
+Example:
+
+    dex report runs/*.zarr --out report/
+    dex report runs/*.zarr evals/*.zarr --out report/      # with dex evaluate results
+
+Reads `dex.run` artifacts (and, optionally, `dex.eval` artifacts of them) and writes:
+
+- `report/curves.png`: one panel per task, test success rate (fixed test episodes,
+  deterministic policy) against env steps, one line per init mode: the mean over seeds with a
+  band from the lowest to the highest seed.
+- `report/report.md`: per task and init mode, the seeds, env steps, final test success (mean ±
+  std over seeds) and success at the paper's learning-efficiency points (laptop and toilet at
+  0.1 M, bucket and faucet at 0.4 M steps: the first curve point at or after them), wall time
+  and env steps/s of each run, the `dex evaluate` success where given, beside the paper's
+  numbers (its Table I and learning-efficiency claims).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from stages.core.errors import ConfigError, InputNotFoundError
+
+# The paper's reported numbers (success %, test objects; dexart-benchmark.md), for the table.
+PAPER_FINAL = {  # (task, init mode) -> final success %
+    ("bucket", "grasp"): 94.17, ("laptop", "grasp"): 90.0, ("faucet", "grasp"): 73.33,
+    ("toilet", "grasp"): 87.88,
+    ("bucket", "fixed"): 79.17, ("laptop", "fixed"): 66.67, ("faucet", "fixed"): 60.0,
+    ("toilet", "fixed"): 58.57,
+    ("bucket", "mgp"): 87.26, ("laptop", "mgp"): 79.33,
+    ("bucket", "mgpr"): 89.02, ("laptop", "mgpr"): 87.33,
+}
+# The paper's learning-efficiency points: (env steps, success % with the grasp prior).
+PAPER_EFFICIENCY = {"laptop": (100_000, 65.0), "toilet": (100_000, 62.0), "bucket": (400_000, 75.0),
+                    "faucet": (400_000, None)}
+MODE_ORDER = ("fixed", "mgp", "mgpr", "grasp")
+MODE_COLOURS = {"fixed": "tab:gray", "mgp": "tab:blue", "mgpr": "tab:purple", "grasp": "tab:orange"}
+
+
+@dataclass
+class ReportConfig:
+    inputs: list[Path] = field(default_factory=list)  # dex.run (and dex.eval) artifacts
+    out: Path = Path("report")
+
+    def __post_init__(self) -> None:
+        if not self.inputs:
+            raise ConfigError("pass at least one dex.run artifact (dex train --out RUN.zarr)")
+        for p in self.inputs:
+            if not p.exists():
+                raise InputNotFoundError(f"{p} does not exist; check the path")
+
+
+@dataclass
+class _Run:
+    path: Path
+    task: str
+    mode: str
+    seed: int
+    steps: "object"  # np arrays
+    success: "object"
+    wall_s: float
+    rate: float
+    complete: bool
+    evaluation: float | None = None
+
+
+def _load(cfg: ReportConfig) -> list[_Run]:
+    import numpy as np
+
+    from stages.core.artifacts import read_artifact
+    from stages.rl.runs import read_run
+
+    runs: dict[str, _Run] = {}
+    evals = []
+    for path in cfg.inputs:
+        art = read_artifact(path, ("dex.run", "dex.eval"))
+        if art.schema == "dex.eval":
+            evals.append(art)
+            continue
+        state, art = read_run(path)
+        m = state.meta
+        rates = [t["steps_per_s"] for t in state.timing if np.isfinite(t["steps_per_s"])]
+        runs[art.header["content_hash"]] = _Run(
+            path, m["task"], m["init_mode"], int(m["seed"]),
+            np.array([p["step"] for p in state.curve]), state.curve_array("success"),
+            float(art.header.get("provenance", {}).get("wall_s", float("nan"))),
+            float(np.median(rates)) if rates else float("nan"), bool(m["complete"]))
+    for ev in evals:
+        run_hash = next((i["content_hash"] for i in ev.header["inputs"] if i["schema"] == "dex.run"), None)
+        if run_hash in runs and ev.meta.get("workspace") == "normal":
+            runs[run_hash].evaluation = float(ev.meta["success"])
+    if not runs:
+        raise ConfigError("no dex.run artifact among the inputs; pass the runs of dex train")
+    return sorted(runs.values(), key=lambda r: (r.task, MODE_ORDER.index(r.mode), r.seed))
+
+
+def _at(run: _Run, step: int) -> float | None:
+    """Success at the first curve point at or after ``step`` (None if the run stopped short)."""
+    import numpy as np
+
+    hits = np.flatnonzero(run.steps >= step)
+    return None if len(hits) == 0 else float(run.success[hits[0]])
+
+
+def _plot(runs: list[_Run], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    tasks = sorted({r.task for r in runs})
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        for mode in MODE_ORDER:
+            group = [r for r in runs if r.task == task and r.mode == mode]
+            if not group:
+                continue
+            grid = np.unique(np.concatenate([r.steps for r in group]))
+            curves = np.array([np.interp(grid, r.steps, r.success, right=np.nan) for r in group])
+            mean = np.nanmean(curves, axis=0)
+            label = f"{mode} ({len(group)} seed{'s' if len(group) > 1 else ''})"
+            ax.plot(grid, 100 * mean, color=MODE_COLOURS[mode], label=label)
+            if len(group) > 1:
+                ax.fill_between(grid, 100 * np.nanmin(curves, axis=0), 100 * np.nanmax(curves, axis=0),
+                                color=MODE_COLOURS[mode], alpha=0.2, linewidth=0)
+        ax.set_title(task)
+        ax.set_xlabel("env steps")
+        ax.set_ylim(-2, 102)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left")
+    axes[0][0].set_ylabel("test success (%)")
+    fig.suptitle("test success of the deterministic policy on fixed test episodes", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def _pct(x: float | None) -> str:
+    return "–" if x is None else f"{100 * x:.1f}"
+
+
+def _table(runs: list[_Run]) -> str:
+    import numpy as np
+
+    lines = ["| task | init | seeds | env steps | final test success % (mean ± std) | "
+             "success % at the paper's point | paper: final % | paper: at the point % | "
+             "dex evaluate % | wall min per run | env steps/s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for task in sorted({r.task for r in runs}):
+        for mode in MODE_ORDER:
+            group = [r for r in runs if r.task == task and r.mode == mode]
+            if not group:
+                continue
+            finals = np.array([r.success[-1] for r in group])
+            point, paper_at = PAPER_EFFICIENCY[task]
+            at = [_at(r, point) for r in group]
+            at_text = ("–" if any(a is None for a in at) else
+                       f"{100 * np.mean(at):.1f} at {point / 1e6:.1f} M")
+            evals = [r.evaluation for r in group if r.evaluation is not None]
+            paper_point = f"{paper_at:.0f} at {point / 1e6:.1f} M" if (mode == "grasp" and paper_at) else "–"
+            steps = sorted({int(r.steps[-1]) for r in group})
+            lines.append(
+                f"| {task} | {mode} | {len(group)} | {', '.join(f'{s / 1e3:.0f} k' for s in steps)}"
+                f"{'' if all(r.complete for r in group) else ' (unfinished)'} | "
+                f"{100 * finals.mean():.1f} ± {100 * finals.std():.1f} | {at_text} | "
+                f"{PAPER_FINAL.get((task, mode), '–')} | {paper_point} | "
+                f"{_pct(float(np.mean(evals))) if evals else '–'} | "
+                f"{', '.join(f'{r.wall_s / 60:.0f}' for r in group)} | "
+                f"{', '.join(f'{r.rate:.0f}' for r in group)} |")
+    return "\n".join(lines)
+
+
+def run(cfg: ReportConfig) -> Path:
+    runs = _load(cfg)
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    png, md = cfg.out / "curves.png", cfg.out / "report.md"
+    tmp_png = cfg.out / ".curves.partial.png"
+    _plot(runs, tmp_png)
+    tmp_png.replace(png)
+    text = ("# dex report\n\nTest success of each run's deterministic policy on its fixed test "
+            "episodes (the curve's last point; `dex evaluate` where given). The paper's numbers "
+            "are from its Table I and its learning-efficiency claims (DexArt's benchmark on "
+            "PartNet-Mobility objects, not ours).\n\n" + _table(runs) + "\n\nRuns:\n\n"
+            + "\n".join(f"- `{r.path}`: {r.task} {r.mode} seed {r.seed}, {int(r.steps[-1])} steps"
+                        for r in runs) + "\n\n![curves](curves.png)\n")
+    tmp_md = cfg.out / ".report.partial.md"
+    tmp_md.write_text(text)
+    tmp_md.replace(md)
+    typer.echo(f"wrote {png} and {md}: {len(runs)} runs over "
+               f"{len({(r.task, r.mode) for r in runs})} task/init cells")
+    return cfg.out
+
+
+def cli(
+    inputs: Annotated[list[Path], typer.Argument(help="dex.run artifacts (and dex.eval ones).")],
+    out: Annotated[Path, typer.Option(help="Folder for curves.png and report.md.")] = Path("report"),
+) -> None:
+    run(ReportConfig(inputs=list(inputs), out=out))
