@@ -91,3 +91,7 @@ _register("train", train)
 _register("evaluate", evaluate)
 _register("report", report)
 _register("show-episode", show_episode)
+
+
+if __name__ == "__main__":
+    app()

@@ -163,6 +163,8 @@ def cli(
     log_std_init: Annotated[float, typer.Option(help="Initial log std of the actions (noise).")] = RLSettings.log_std_init,
     norm_reward: Annotated[bool, typer.Option(help="Scale rewards by the running return spread.")] = RLSettings.norm_reward,
     update_threads: Annotated[int, typer.Option(help="Torch threads during the PPO update.")] = RLSettings.update_threads,
+    rollout_threads: Annotated[int, typer.Option(help="Torch threads of the rollout's inference.")] = RLSettings.rollout_threads,
+    gather_max: Annotated[bool, typer.Option(help="Max-pool by gather (exact, faster).")] = RLSettings.gather_max,
     pick_bf16: Annotated[bool, typer.Option(help="Max-pool winners by a bfloat16 matmul (faster).")] = RLSettings.pick_bf16,
     hand_action: Annotated[str, typer.Option(help="Hand action: absolute (DexArt) or relative to the start.")] = RLSettings.hand_action,
     hand_action_scale: Annotated[float, typer.Option(help="Relative hand action's reach (of the half-range).")] = RLSettings.hand_action_scale,
@@ -178,7 +180,8 @@ def cli(
         n_envs=n_envs, n_steps=n_steps, batch_size=batch_size, n_epochs=n_epochs, lr=lr,
         gamma=gamma, gae_lambda=gae_lambda, clip_range=clip_range, ent_coef=ent_coef,
         vf_coef=vf_coef, max_grad_norm=max_grad_norm, log_std_init=log_std_init,
-        norm_reward=norm_reward, update_threads=update_threads, pick_bf16=pick_bf16,
+        norm_reward=norm_reward, update_threads=update_threads,
+        rollout_threads=rollout_threads, gather_max=gather_max, pick_bf16=pick_bf16,
         hand_action=hand_action, hand_action_scale=hand_action_scale, grasp_start=grasp_start,
         finger_target=finger_target, horizon=horizon, solver_iterations=solver_iterations,
         workspace=workspace)

@@ -53,7 +53,10 @@ class RLSettings:
         max_grad_norm: gradient norm clip.
         log_std_init: initial log standard deviation of the Gaussian policy (action noise).
         norm_reward: scale rewards by the running spread of the discounted return.
-        update_threads: torch threads during the PPO update (the rollout uses one, the envs wait).
+        update_threads: torch threads during the PPO update (the envs wait meanwhile).
+        rollout_threads: torch threads of the rollout's policy inference (the envs step meanwhile).
+        gather_max: the max-pool by gather (ppo-on-cpu.md: exact, the same value and gradient);
+            off, the plain ``nn.Linear`` on (B, N, 3) then max (the paper's network as written).
         pick_bf16: find the max-pool's winning points with a bfloat16 matmul (value and gradient
             stay float32; near-ties may pick the runner-up point), ppo-on-cpu.md's fastest
             variant that keeps every point and epoch.
@@ -82,6 +85,8 @@ class RLSettings:
     log_std_init: float = 0.0
     norm_reward: bool = True
     update_threads: int = 2
+    rollout_threads: int = 1
+    gather_max: bool = True
     pick_bf16: bool = True
     hand_action: str = "relative"
     hand_action_scale: float = 0.5
@@ -93,7 +98,7 @@ class RLSettings:
 
     def __post_init__(self) -> None:
         ints = {"n_envs": (1, 64), "n_steps": (2, 100_000), "batch_size": (2, 1_000_000),
-                "n_epochs": (1, 1000), "update_threads": (1, 64), "horizon": (1, 100_000),
+                "n_epochs": (1, 1000), "update_threads": (1, 64), "rollout_threads": (1, 64), "horizon": (1, 100_000),
                 "solver_iterations": (1, 1000)}
         for name, (low, high) in ints.items():
             value = getattr(self, name)

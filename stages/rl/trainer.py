@@ -55,6 +55,23 @@ class RunSpec:
     max_wall_s: float = 0.0  # stop (checkpointed) after this much wall time; 0: none
 
 
+def build_ppo(venv: Any, s: RLSettings, backbone: Path | None, seed: int,
+              tensorboard: Path | None = None) -> Any:
+    """Upstream SB3 PPO with the paper's network and the settings ``s``."""
+    from stable_baselines3 import PPO
+
+    from stages.rl.policy import policy_kwargs
+
+    return PPO(
+        "MultiInputPolicy", venv, learning_rate=s.lr, n_steps=s.n_steps, batch_size=s.batch_size,
+        n_epochs=s.n_epochs, gamma=s.gamma, gae_lambda=s.gae_lambda, clip_range=s.clip_range,
+        ent_coef=s.ent_coef, vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm,
+        policy_kwargs=policy_kwargs(backbone, s.pick_bf16, s.log_std_init, s.gather_max),
+        tensorboard_log=None if tensorboard is None else str(tensorboard),
+        seed=seed, device="cpu", verbose=0,
+    )
+
+
 class _RunCallback:
     """Builds SB3's callback lazily (its import is heavy)."""
 
@@ -65,11 +82,12 @@ class _RunCallback:
 
         class RunCallback(BaseCallback):
             def _on_training_start(self) -> None:
-                torch.set_num_threads(1)
+                torch.set_num_threads(trainer.spec.settings.rollout_threads)
 
             def _on_rollout_start(self) -> None:
                 torch.set_num_threads(1)
                 trainer.at_rollout_start(self.model)
+                torch.set_num_threads(trainer.spec.settings.rollout_threads)
 
             def _on_rollout_end(self) -> None:
                 torch.set_num_threads(trainer.spec.settings.update_threads)
@@ -119,16 +137,11 @@ class Trainer:
     # ---- the run -----------------------------------------------------------------------
     def run(self) -> Artifact:
         import torch
-        from stable_baselines3 import PPO
         from stable_baselines3.common.utils import set_random_seed
         from stable_baselines3.common.vec_env import VecNormalize
 
         from stages.rl.envs import env_kwargs, vec_env
-        from stages.rl.policy import (
-            load_optimizer_arrays,
-            load_state_arrays,
-            policy_kwargs,
-        )
+        from stages.rl.policy import load_optimizer_arrays, load_state_arrays
 
         spec, s = self.spec, self.spec.settings
         torch.set_num_threads(1)
@@ -143,16 +156,8 @@ class Trainer:
             venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=s.gamma)
         self.evaluator = Evaluator(spec.eval_workers)
         try:
-            model = PPO(
-                "MultiInputPolicy", venv, learning_rate=s.lr, n_steps=s.n_steps,
-                batch_size=s.batch_size, n_epochs=s.n_epochs, gamma=s.gamma,
-                gae_lambda=s.gae_lambda, clip_range=s.clip_range, ent_coef=s.ent_coef,
-                vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm,
-                policy_kwargs=policy_kwargs(None if self.state else spec.backbone, s.pick_bf16,
-                                            s.log_std_init),
-                tensorboard_log=None if spec.tensorboard is None else str(spec.tensorboard),
-                seed=spec.seed, device="cpu", verbose=0,
-            )
+            model = build_ppo(venv, s, None if self.state else spec.backbone, spec.seed,
+                              spec.tensorboard)
             if self.state is not None:
                 load_state_arrays(model.policy, self.state.policy)
                 load_optimizer_arrays(model.policy.optimizer, self.state.optimizer,

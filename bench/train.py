@@ -1,0 +1,102 @@
+"""End-to-end PPO training speed on this machine: our configuration against plain SB3 PPO.
+
+    .venv/bin/python bench/train.py [--task laptop] [--rollouts 3] [--inits INITS.zarr]
+
+Both run upstream stable-baselines3 PPO on the same task env (grasp start from planned inits,
+planned here with the ground-truth mask when --inits is not given) with the paper's network
+and PPO settings (smallpn on 608 points, state MLP, 64-64 heads, 2000-sample rollouts,
+batch 500, 10 epochs), in the same process, one after the other:
+
+- baseline: plain SB3 as a new user runs it: 2 SubprocVecEnv workers x 1000 steps, torch on 2
+  threads throughout, the point MLP as ``nn.Linear`` on (B, N, 3) then max.
+- ours (`dex train`'s defaults): 4 workers x 500 steps, one torch thread in the rollout and 2
+  in the update, the max-pool by gather with winners picked by a bfloat16 matmul.
+
+Prints, for each, env steps/s over the timed rollouts+updates (the first rollout and update,
+which include start-up, are not timed), the seconds per rollout and per update, and the ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def _measure(task: str, inits: Path, settings, rollouts: int) -> dict[str, float]:
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from stages.rl.envs import env_kwargs, vec_env
+    from stages.rl.trainer import build_ppo
+
+    marks: list[tuple[str, float]] = []
+
+    class Clock(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            torch.set_num_threads(settings.rollout_threads)
+            marks.append(("rollout", time.perf_counter()))
+
+        def _on_rollout_end(self) -> None:
+            torch.set_num_threads(settings.update_threads)
+            marks.append(("update", time.perf_counter()))
+
+        def _on_step(self) -> bool:
+            return True
+
+    kwargs = env_kwargs(task, "train", "grasp", inits, settings.env_options())
+    venv = VecNormalize(vec_env(task, kwargs, settings.n_envs, seed=0), norm_obs=False,
+                        norm_reward=True, gamma=settings.gamma)
+    try:
+        torch.set_num_threads(settings.rollout_threads)
+        model = build_ppo(venv, settings, None, seed=0)
+        model.learn((rollouts + 1) * settings.rollout, callback=Clock())
+        end = time.perf_counter()
+    finally:
+        venv.close()
+    times = [t for _, t in marks] + [end]
+    # marks: rollout0, update0, rollout1, update1, ...; skip the first pair (start-up).
+    rollout_s = [times[i + 1] - times[i] for i in range(2, len(marks), 2)]
+    update_s = [times[i + 1] - times[i] for i in range(3, len(marks) + 1, 2)]
+    total = times[-1] - times[2]
+    return {"steps_per_s": rollouts * settings.rollout / total,
+            "rollout_s": float(np.mean(rollout_s)), "update_s": float(np.mean(update_s))}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="laptop")
+    parser.add_argument("--rollouts", type=int, default=3, help="timed rollouts+updates per config")
+    parser.add_argument("--inits", type=Path, default=None)
+    args = parser.parse_args()
+
+    from stages.rl.config import RLSettings
+
+    inits = args.inits
+    tmp = tempfile.TemporaryDirectory()
+    if inits is None:
+        from stages.plan_inits import PlanInitsConfig
+        from stages.plan_inits import run as plan
+
+        inits = Path(tmp.name) / "inits.zarr"
+        plan(PlanInitsConfig(out=inits, task=args.task, n=20, oracle_seg=True))
+    ours = RLSettings()
+    baseline = replace(ours, n_envs=2, n_steps=1000, update_threads=2, rollout_threads=2,
+                       gather_max=False, pick_bf16=False)
+    rows = {}
+    for name, settings in (("baseline", baseline), ("ours", ours)):
+        rows[name] = _measure(args.task, inits, settings, args.rollouts)
+        r = rows[name]
+        print(f"{name:9s} {r['steps_per_s']:6.1f} env steps/s  (rollout of {settings.rollout} "
+              f"steps {r['rollout_s']:.1f} s, update {r['update_s']:.1f} s)", flush=True)
+    print(f"ours / baseline: {rows['ours']['steps_per_s'] / rows['baseline']['steps_per_s']:.2f}x "
+          f"end to end ({args.task}, {args.rollouts} timed rollouts each, same process)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,242 @@
+"""dex train / evaluate / report / show-episode on tiny runs (horizon 20, a few hundred steps)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from stages.cli import app
+from stages.core.artifacts import read_artifact
+
+runner = CliRunner()
+TINY = ["--horizon", "20", "--n-envs", "2", "--n-steps", "100", "--batch-size", "100",
+        "--eval-every", "200", "--checkpoint-every", "200", "--eval-episodes", "1",
+        "--eval-workers", "1"]
+
+
+@pytest.fixture(scope="module")
+def inits(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Grasp priors planned on the ground-truth mask: 4 train placements, 12 test (one each)."""
+    from stages.plan_inits import PlanInitsConfig
+    from stages.plan_inits import run as plan
+
+    root = tmp_path_factory.mktemp("rl-inits")
+    cache = tmp_path_factory.getbasetemp() / "dex-cache"
+    out = {"train": root / "train.zarr", "test": root / "test.zarr"}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DEX_CACHE", str(cache))
+        plan(PlanInitsConfig(out=out["train"], task="laptop", split="train", n=4, oracle_seg=True))
+        plan(PlanInitsConfig(out=out["test"], task="laptop", split="test", n=12, oracle_seg=True))
+    return out
+
+
+def _train(inits, out: Path, *extra: str):
+    return runner.invoke(app, ["train", "--task", "laptop", "--init", "grasp", "--inits",
+                               str(inits["train"]), "--test-inits", str(inits["test"]),
+                               "--out", str(out), *TINY, *extra])
+
+
+@pytest.fixture(scope="module")
+def tiny_run(inits, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("run") / "laptop-grasp-0.zarr"
+    result = _train(inits, out, "--steps", "400")
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_train_writes_weights_curve_and_config_that_read_back_without_pickle(tiny_run, inits):
+    from stages.rl.policy import inference_policy
+    from stages.rl.runs import checkpoint_path, read_run
+    from stages.sim.tasks import ENV_IDS  # noqa: F401
+
+    state, art = read_run(tiny_run)
+    assert state.meta["complete"] and state.meta["steps"] == 400
+    assert [p["step"] for p in state.curve] == [0, 200, 400]
+    for p in state.curve:
+        assert 0.0 <= p["success"] <= 1.0 and 0.0 <= p["progress"] <= 1.0 and p["length"] == 20
+    assert state.curve[1]["train_episodes"] == 10  # 200 steps of 20-step episodes
+    assert state.meta["settings"]["horizon"] == 20 and state.meta["init_mode"] == "grasp"
+    assert {i["schema"] for i in art.header["inputs"]} == {"dex.inits"}
+    assert len(art.header["provenance"]["curve"]["wall_s"]) == 3
+    assert not checkpoint_path(tiny_run).exists()
+    # The stored arrays are the policy: a fresh one loads them and acts.
+    import gymnasium
+
+    from stages.sim.tasks import ENV_IDS as ids
+
+    env = gymnasium.make(ids["laptop"], split="test", init_mode="fixed", horizon=20).unwrapped
+    policy = inference_policy(env.observation_space, env.action_space, state.policy)
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs, deterministic=True)
+    assert action.shape == (22,) and np.all(np.isfinite(action))
+    env.close()
+    # Nothing in the artifact is a pickle: every stored file is zarr JSON or a chunk.
+    assert not any(p.suffix in (".pkl", ".pt", ".zip") for p in tiny_run.rglob("*"))
+
+
+def test_resume_continues_the_step_count_and_the_curve(tiny_run, inits, tmp_path):
+    import shutil
+
+    from stages.rl.runs import read_run
+
+    out = tmp_path / "run.zarr"
+    shutil.copytree(tiny_run, out)
+    result = _train(inits, out, "--steps", "600", "--resume")
+    assert result.exit_code == 0, result.output
+    state, _ = read_run(out)
+    before, _ = read_run(tiny_run)
+    assert state.meta["steps"] == 600
+    assert [p["step"] for p in state.curve] == [0, 200, 400, 600]
+    for got, was in zip(state.curve[:3], before.curve, strict=True):  # the earlier points kept
+        assert got.keys() == was.keys()
+        np.testing.assert_array_equal(list(got.values()), list(was.values()))
+
+
+def test_kill_9_then_resume_gives_an_unbroken_curve(inits, tmp_path):
+    from stages.rl.runs import checkpoint_path, read_run
+
+    out = tmp_path / "killed.zarr"
+    cmd = [sys.executable, "-m", "stages.cli", "train", "--task", "laptop", "--init", "grasp",
+           "--inits", str(inits["train"]), "--test-inits", str(inits["test"]), "--out", str(out),
+           "--steps", "800", *TINY]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True, env={**os.environ})
+    ckpt = checkpoint_path(out)
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if ckpt.exists():
+            state, _ = read_run(ckpt)
+            if state.steps >= 200:
+                break
+        time.sleep(0.5)
+    assert proc.poll() is None, "training ended before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not out.exists() and ckpt.exists()
+    killed_at = read_run(ckpt)[0].steps
+    result = runner.invoke(app, cmd[3:] + ["--resume"])
+    assert result.exit_code == 0, result.output
+    state, _ = read_run(out)
+    steps = [p["step"] for p in state.curve]
+    assert state.meta["steps"] == 800 and steps == list(range(0, 801, 200)), (killed_at, steps)
+
+
+def test_evaluate_is_deterministic_and_the_same_for_any_worker_count(tiny_run, tmp_path):
+    outs = []
+    for name, workers in (("a", 1), ("b", 1), ("c", 2)):
+        out = tmp_path / f"{name}.zarr"
+        result = runner.invoke(app, ["evaluate", str(tiny_run), "--episodes-per-object", "1",
+                                     "--workers", str(workers), "--out", str(out)])
+        assert result.exit_code == 0, result.output
+        outs.append(read_artifact(out, "dex.eval"))
+    a, b, c = outs
+    assert a.header["content_hash"] == b.header["content_hash"] == c.header["content_hash"]
+    assert len(a.load("success")) == 12 and sorted(set(a.load("instance").tolist())) == list(range(12))
+    assert np.all(a.load("length") == 20)
+    assert set(a.meta["per_object_success"]) == {str(i) for i in range(12)}
+    # The curve's last point ran the same episodes with the same weights (seed 0).
+    from stages.rl.runs import read_run
+
+    state, _ = read_run(tiny_run)
+    assert a.meta["success"] == pytest.approx(state.curve[-1]["success"])
+    assert float(a.load("progress").mean()) == pytest.approx(state.curve[-1]["progress"])
+
+
+def test_report_draws_the_curves_and_the_table(tiny_run, tmp_path):
+    from PIL import Image
+
+    result = runner.invoke(app, ["report", str(tiny_run), "--out", str(tmp_path / "rep")])
+    assert result.exit_code == 0, result.output
+    png, md = tmp_path / "rep" / "curves.png", tmp_path / "rep" / "report.md"
+    with Image.open(png) as im:
+        assert im.size[0] >= 300 and im.size[1] >= 200
+        assert len(set(np.asarray(im.convert("L")).ravel().tolist())) > 10  # something drawn
+    text = md.read_text()
+    assert "| laptop | grasp | 1 |" in text and "90.0" in text  # our row beside the paper's
+
+
+def test_show_episode_writes_a_gif_of_the_episode(tiny_run, tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "ep.gif"
+    result = runner.invoke(app, ["show-episode", str(tiny_run), "--instance", "3", "--every", "5",
+                                 "--size", "96", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    with Image.open(out) as im:
+        assert im.n_frames == 5  # steps 0, 5, 10, 15, 20
+        assert im.size == (128, 96)
+        frames = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            frames.append(np.asarray(im.convert("RGB"), dtype=np.int16))
+    assert np.abs(frames[-1] - frames[0]).mean() > 0.5  # the scene changed
+
+
+@pytest.mark.parametrize("flag,value", [("--lr", "nan"), ("--lr", "inf"), ("--gamma", "-inf"),
+                                        ("--clip-range", "nan"), ("--hand-action-scale", "nan"),
+                                        ("--max-minutes", "nan"), ("--log-std-init", "inf")])
+def test_non_finite_options_are_one_line_errors(flag, value, tmp_path):
+    result = runner.invoke(app, ["train", "--task", "laptop", "--init", "fixed", "--out",
+                                 str(tmp_path / "x.zarr"), flag, value])
+    assert result.exit_code == 8, result.output
+    assert len(result.output.strip().splitlines()) == 1 and "finite" in result.output
+
+
+def test_bad_inputs_are_one_line_errors(tmp_path, tiny_run):
+    cases = [
+        (["train", "--task", "laptop", "--init", "grasp", "--out", str(tmp_path / "x.zarr")], 8),
+        (["train", "--task", "laptp", "--init", "fixed", "--out", str(tmp_path / "x.zarr")], 9),
+        (["train", "--task", "laptop", "--init", "fixed", "--out", str(tiny_run)], 12),
+        (["train", "--task", "laptop", "--init", "fixed", "--n-steps", "333", "--out",
+          str(tmp_path / "x.zarr")], 8),
+        (["evaluate", str(tmp_path / "none.zarr"), "--out", str(tmp_path / "e.zarr")], 3),
+        (["evaluate", str(tiny_run), "--episodes-per-object", "5", "--out", str(tmp_path / "e.zarr")], 8),
+    ]
+    for args, code in cases:
+        result = runner.invoke(app, args)
+        assert result.exit_code == code, (args, result.output)
+        assert len(result.output.strip().splitlines()) == 1, result.output
+
+
+def test_ppo_updates_fit_the_value_and_favour_advantageous_actions(inits):
+    """A test of learning that can fail: PPO's own update on one real rollout lowers the value
+    loss on it and raises the likelihood of the actions with above-median advantage."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from stages.rl.config import RLSettings
+    from stages.rl.envs import env_kwargs, make_env
+    from stages.rl.trainer import build_ppo
+
+    torch.manual_seed(0)
+    s = RLSettings(n_envs=1, n_steps=200, batch_size=50, n_epochs=10, horizon=20, lr=1e-3)
+    kwargs = env_kwargs("laptop", "train", "grasp", inits["train"], s.env_options())
+    venv = DummyVecEnv([lambda: make_env("laptop", kwargs)])
+    model = build_ppo(venv, s, None, seed=0)
+    _, cb = model._setup_learn(200, None)  # what learn() does first: buffers, env reset
+    model.collect_rollouts(venv, cb, model.rollout_buffer, n_rollout_steps=200)
+    batch = next(model.rollout_buffer.get(batch_size=200))
+    adv = batch.advantages
+    positive = adv > adv.median()  # the better half of the actions taken
+
+    def measure() -> tuple[float, float]:
+        with torch.no_grad():
+            values, log_prob, _ = model.policy.evaluate_actions(batch.observations, batch.actions)
+        value_loss = torch.mean((batch.returns - values.flatten()) ** 2).item()
+        return value_loss, (log_prob[positive] - batch.old_log_prob[positive]).mean().item()
+
+    loss0, ratio0 = measure()
+    model.train()
+    loss1, ratio1 = measure()
+    venv.close()
+    assert abs(ratio0) < 1e-4  # before the update, the policy is the one that acted
+    assert loss1 < 0.7 * loss0, (loss0, loss1)
+    assert ratio1 > 0.0, ratio1  # advantageous actions became more likely
