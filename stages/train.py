@@ -16,7 +16,7 @@ defaults and the reasons are in `stages/rl/config.py`.
 
 Every `--eval-every` env steps (and at 0) the deterministic policy runs the fixed TEST
 episodes (`--eval-episodes` placements per test object from `--test-inits`, the same for every
-init mode) and a curve point is printed and recorded: test success, progress, return, length,
+init mode; `--eval-split train`: train objects from `--inits`, for choosing settings) and a curve point is printed and recorded: test success, progress, return, length,
 the training episodes' success, env steps/s. Every `--checkpoint-every` steps a checkpoint
 beside the output (`.NAME.ckpt`) is replaced; `--resume` continues a killed or stopped run
 (or extends a finished one to a larger `--steps`) with its step count and curve. `--max-minutes`
@@ -51,6 +51,7 @@ class TrainConfig:
     eval_every: int = 10_000  # env steps between curve points
     eval_episodes: int = 2  # test episodes per test object at each curve point
     eval_workers: int = 2  # processes for the curve's episodes
+    eval_split: str = "test"  # the curve's objects: test (reporting) or train (choosing settings)
     checkpoint_every: int = 10_000
     max_minutes: float = 0.0  # stop at a checkpoint after this long; 0: no limit
     tensorboard: Path | None = None
@@ -70,7 +71,9 @@ class TrainConfig:
         if self.init != "fixed" and self.inits is None:
             raise ConfigError(f"--init {self.init} starts from planned grasps; pass --inits "
                               "INITS.zarr (dex plan-inits --split train)")
-        if self.init != "fixed" and self.test_inits is None:
+        if self.eval_split not in ("test", "train"):
+            raise ConfigError(f"--eval-split must be test or train, got {self.eval_split!r}")
+        if self.eval_split == "test" and self.init != "fixed" and self.test_inits is None:
             raise ConfigError(f"--init {self.init} is evaluated on planned test grasps; pass "
                               "--test-inits INITS.zarr (dex plan-inits --split test)")
         for name in ("inits", "test_inits", "backbone"):
@@ -108,10 +111,13 @@ def run(cfg: TrainConfig) -> Path:
         inputs.append(read_artifact(cfg.test_inits, "dex.inits"))
     if cfg.backbone is not None:
         inputs.append(read_artifact(cfg.backbone, "dex.model"))
-    episodes = episodes_for(cfg.task, "test", cfg.init, cfg.test_inits, cfg.eval_episodes, cfg.seed)
-    spec = RunSpec(cfg.task, cfg.init, cfg.inits, cfg.test_inits, cfg.backbone, cfg.steps,
+    curve_inits = cfg.test_inits if cfg.eval_split == "test" else cfg.inits
+    episodes = episodes_for(cfg.task, cfg.eval_split, cfg.init, curve_inits, cfg.eval_episodes,
+                            cfg.seed)
+    spec = RunSpec(cfg.task, cfg.init, cfg.inits, curve_inits, cfg.backbone, cfg.steps,
                    cfg.seed, cfg.settings, cfg.eval_every, cfg.eval_episodes, cfg.eval_workers,
-                   cfg.checkpoint_every, cfg.tensorboard, max_wall_s=60.0 * cfg.max_minutes)
+                   cfg.checkpoint_every, cfg.tensorboard, max_wall_s=60.0 * cfg.max_minutes,
+                   eval_split=cfg.eval_split)
     trainer = Trainer(spec, cfg.out, cfg, inputs, episodes, resume=cfg.resume,
                       overwrite=cfg.overwrite)
     art = trainer.run()
@@ -146,6 +152,7 @@ def cli(
     eval_every: Annotated[int, typer.Option(help="Env steps between curve points.")] = 10_000,
     eval_episodes: Annotated[int, typer.Option(help="Test episodes per test object per curve point.")] = 2,
     eval_workers: Annotated[int, typer.Option(help="Processes for the curve's episodes.")] = 2,
+    eval_split: Annotated[str, typer.Option(help="The curve's objects: test, or train to choose settings.")] = "test",
     checkpoint_every: Annotated[int, typer.Option(help="Env steps between checkpoints.")] = 10_000,
     max_minutes: Annotated[float, typer.Option(help="Stop at a checkpoint after this long (0: none).")] = 0.0,
     tensorboard: Annotated[Path | None, typer.Option(help="TensorBoard log folder (extra 'tensorboard').")] = None,
@@ -187,6 +194,6 @@ def cli(
         workspace=workspace)
     run(TrainConfig(task=task, out=out, init=init, inits=inits, test_inits=test_inits,
                     backbone=backbone, steps=steps, seed=seed, eval_every=eval_every,
-                    eval_episodes=eval_episodes, eval_workers=eval_workers,
+                    eval_episodes=eval_episodes, eval_workers=eval_workers, eval_split=eval_split,
                     checkpoint_every=checkpoint_every, max_minutes=max_minutes,
                     tensorboard=tensorboard, resume=resume, overwrite=overwrite, settings=settings))

@@ -64,24 +64,28 @@ class PointMLP(nn.Module):
         return self.net[:-1](x)
 
 
+# Samples per block of the winner search: a (32, 608, 256) block stays in cache, the whole
+# (500, 608, 256) minibatch (311 MB) does not (1.4-1.6x faster on this machine's CPU).
+PICK_BLOCK = 32
+
+
 def max_pooled(mlp: PointMLP, x: torch.Tensor, gather: bool = True,
                pick_bf16: bool = False) -> torch.Tensor:
     """``mlp(x).max(dim=1).values`` for (B, N, D) ``x``: (B, C).
 
-    With ``gather`` and gradients on, each channel's winning point is found without gradients
-    and the features are recomputed, with gradients, at the winners only: the same value and
-    the same gradient (max-pooling routes it to the winner alone), without a (B, N, C) graph.
-    ``pick_bf16`` finds the winners with bfloat16 matmuls (the value and gradient at the
-    winners stay float32; where two points nearly tie, the runner-up may be taken).
+    Without gradients, ``PICK_BLOCK`` samples at a time. With ``gather`` and gradients on, each channel's winning point is found without gradients,
+    ``PICK_BLOCK`` samples at a time, and the features are recomputed, with gradients, at the
+    winners only: the same value and the same gradient (max-pooling routes it to the winner
+    alone), without a (B, N, C) graph. ``pick_bf16`` finds the winners with bfloat16 matmuls
+    (the value and gradient at the winners stay float32; where two points nearly tie, the
+    runner-up may be taken; only faster on CPUs with native bfloat16, not on AVX2 ones).
     """
-    if not (gather and torch.is_grad_enabled()):
+    if not torch.is_grad_enabled():
+        return torch.cat([mlp(block).max(dim=1).values for block in x.split(PICK_BLOCK)])
+    if not gather:  # the network as written: a (B, N, C) graph, then the max
         return mlp(x).max(dim=1).values
-    with torch.no_grad():
-        if pick_bf16:
-            with torch.autocast("cpu", dtype=torch.bfloat16):
-                winner = mlp(x).argmax(dim=1)
-        else:
-            winner = mlp(x).argmax(dim=1)  # (B, C): the point each channel takes
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=pick_bf16):
+        winner = torch.cat([mlp(block).argmax(dim=1) for block in x.split(PICK_BLOCK)])  # (B, C)
     at = torch.gather(x, 1, winner.unsqueeze(-1).expand(-1, -1, x.shape[-1]))  # (B, C, D)
     hidden = mlp.hidden(at)  # (B, C, H): channel c's hidden features at its winning point
     last: nn.Linear = mlp.net[-1]

@@ -87,7 +87,7 @@ class RLSettings:
     update_threads: int = 2
     rollout_threads: int = 1
     gather_max: bool = True
-    pick_bf16: bool = True
+    pick_bf16: bool = False
     hand_action: str = "relative"
     hand_action_scale: float = 0.5
     grasp_start: str = "execute"

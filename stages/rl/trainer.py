@@ -53,6 +53,7 @@ class RunSpec:
     tensorboard: Path | None = None
     progress_bar: bool = True
     max_wall_s: float = 0.0  # stop (checkpointed) after this much wall time; 0: none
+    eval_split: str = "test"  # the curve's objects
 
 
 def build_ppo(venv: Any, s: RLSettings, backbone: Path | None, seed: int,
@@ -148,7 +149,7 @@ class Trainer:
         set_random_seed(spec.seed)
         kwargs = env_kwargs(spec.task, "train", spec.init_mode, spec.inits, s.env_options(),
                             s.workspace)
-        self.test_kwargs = env_kwargs(spec.task, "test", spec.init_mode, spec.test_inits,
+        self.test_kwargs = env_kwargs(spec.task, spec.eval_split, spec.init_mode, spec.test_inits,
                                       s.env_options(), s.workspace)
         start_steps = 0 if self.state is None else self.state.steps
         venv = vec_env(spec.task, kwargs, s.n_envs, seed=spec.seed + 1000 * (start_steps // s.rollout))
@@ -260,7 +261,7 @@ class Trainer:
             "task": spec.task, "init_mode": spec.init_mode, "seed": spec.seed,
             "steps": int(model.num_timesteps), "target_steps": spec.steps, "complete": complete,
             "settings": spec.settings.to_dict(),
-            "eval": {"split": "test", "episodes_per_object": spec.eval_per_object,
+            "eval": {"split": spec.eval_split, "episodes_per_object": spec.eval_per_object,
                      "episodes": len(self.episodes), "every": spec.eval_every},
             "optimizer": opt_scalars,
             "return_rms": None if rms is None else {"mean": float(rms.mean), "var": float(rms.var),
