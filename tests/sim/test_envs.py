@@ -314,3 +314,71 @@ def test_import_stages_registers_the_envs_lazily():
             "print(obs['points'].shape, obs['state'].shape)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["(608,", "3)", "(32,)"]
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The grasp prior (ground-truth mask) for laptop test instances 0 and 1, placement seed 0."""
+    from stages.plan_inits import PlanInitsConfig
+    from stages.plan_inits import run as plan
+
+    out = tmp_path_factory.mktemp("planned") / "laptop.zarr"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DEX_CACHE", str(tmp_path_factory.getbasetemp() / "dex-cache"))
+        plan(PlanInitsConfig(out=out, task="laptop", split="test", n=2, oracle_seg=True))
+    return out
+
+
+def test_the_executed_grasp_start_holds_the_part_and_a_zero_relative_action_keeps_it(planned):
+    """grasp_start="execute" closes the planned grasp before the first step; with the relative
+    hand action, an action of 0 holds those finger targets (the absolute one opens the hand)."""
+    from stages.sim.tasks.control import ARM_DOF
+
+    held = {}
+    for hand_action in ("relative", "absolute"):
+        env = make("laptop", instances=(0, 1), init_mode="grasp", inits_path=planned,
+                   grasp_start="execute", hand_action=hand_action).unwrapped
+        _, info = env.reset(seed=0, options={"instance": 0, "placement_seed": 0})
+        start = env.world.robot.joint_positions()[ARM_DOF:]
+        assert info["finger_groups"] >= 2, info  # closed on the lid before step 1
+        for _ in range(10):
+            _, _, _, _, info = env.step(np.zeros(22))
+        held[hand_action] = (info["finger_groups"],
+                             np.abs(env.world.robot.joint_positions()[ARM_DOF:] - start).max())
+        env.close()
+    assert held["relative"][0] >= 2 and held["relative"][1] < 0.1, held
+    assert held["absolute"][1] > 0.3, held  # mid-range targets: the grasp is thrown away
+
+
+def test_relative_hand_targets_are_the_start_plus_the_scaled_half_range(planned):
+    env = make("laptop", instances=(0, 1), init_mode="grasp", inits_path=planned,
+               hand_action="relative", hand_action_scale=0.25).unwrapped
+    env.reset(seed=0)
+    a = np.zeros(22)
+    a[6:] = np.linspace(-1, 1, 16)
+    lo, hi = env._hand_lower, env._hand_upper
+    expected = np.clip(env._hand_start + 0.25 * a[6:] * (hi - lo) / 2, lo, hi)
+    np.testing.assert_allclose(env._hand_targets(a), expected)
+    env.close()
+
+
+def test_part_surface_finger_term_is_zero_distance_in_contact_and_the_gap_elsewhere(planned):
+    """r_finger with finger_target="part_surface": each distal link's distance to the
+    functional part, checked against pybullet's own closest points and the ceiling lambda."""
+    from stages.sim.bullet import p
+    from stages.sim.tasks.config import RewardConfig
+
+    rc = RewardConfig(finger_target="part_surface")
+    env = make("laptop", instances=(0, 1), init_mode="grasp", inits_path=planned,
+               grasp_start="execute", hand_action="relative", reward=rc).unwrapped
+    env.reset(seed=0, options={"instance": 0, "placement_seed": 0})
+    _, _, _, _, info = env.step(np.zeros(22))
+    d = env._tip_part_distances()
+    world = env.world
+    for tip, got in zip(env._distal_links, d, strict=True):
+        hits = p.getClosestPoints(world.robot.body_id, world.object_id, 0.5, linkIndexA=tip,
+                                  linkIndexB=world.functional_link, physicsClientId=world.client)
+        assert got == pytest.approx(max(0.0, min(h[8] for h in hits)), abs=1e-9)
+    assert (d < 2e-3).sum() >= 2  # the closed fingers touch the lid
+    assert info["r_finger"] == pytest.approx(float(np.minimum(-d, rc.finger_lambda).sum()), abs=2e-3)
+    env.close()
