@@ -41,10 +41,10 @@ class EvaluateConfig:
 
     def __post_init__(self) -> None:
         from stages.sim.objects import check_split
-        from stages.sim.tasks.config import WORKSPACES, _check_choice
+        from stages.sim.tasks.config import WORKSPACES, check_choice
 
         check_split(self.split)
-        _check_choice("workspace", self.workspace, WORKSPACES)
+        check_choice("workspace", self.workspace, WORKSPACES)
         check_range("--episodes-per-object", self.episodes_per_object, low=1)
         check_range("--workers", self.workers, low=1, high=64)
         if not self.run.exists():

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import typer
 
 from stages.core.errors import ConfigError, InputNotFoundError
@@ -62,11 +63,14 @@ class _Run:
     task: str
     mode: str
     seed: int
-    steps: "object"  # np arrays
-    success: "object"
+    steps: np.ndarray  # curve steps
+    success: np.ndarray  # curve success
     wall_s: float
     rate: float
     complete: bool
+    split: str = "test"
+    settings: dict | None = None
+    variant: str = ""  # the settings in which this run differs from others of the report
     evaluation: float | None = None
 
 
@@ -90,14 +94,28 @@ def _load(cfg: ReportConfig) -> list[_Run]:
             path, m["task"], m["init_mode"], int(m["seed"]),
             np.array([p["step"] for p in state.curve]), state.curve_array("success"),
             float(art.header.get("provenance", {}).get("wall_s", float("nan"))),
-            float(np.median(rates)) if rates else float("nan"), bool(m["complete"]))
+            float(np.median(rates)) if rates else float("nan"), bool(m["complete"]),
+            m.get("eval", {}).get("split", "test"), dict(m.get("settings", {})))
     for ev in evals:
         run_hash = next((i["content_hash"] for i in ev.header["inputs"] if i["schema"] == "dex.run"), None)
         if run_hash in runs and ev.meta.get("workspace") == "normal":
             runs[run_hash].evaluation = float(ev.meta["success"])
     if not runs:
         raise ConfigError("no dex.run artifact among the inputs; pass the runs of dex train")
-    return sorted(runs.values(), key=lambda r: (r.task, MODE_ORDER.index(r.mode), r.seed))
+    keys = sorted({k for r in runs.values() for k in r.settings})
+    differing = [k for k in keys if len({repr(r.settings.get(k)) for r in runs.values()}) > 1]
+    for r in runs.values():
+        r.variant = ", ".join(f"{k}={r.settings.get(k)}" for k in differing)
+    return sorted(runs.values(), key=lambda r: (r.task, MODE_ORDER.index(r.mode), r.variant, r.seed))
+
+
+def _cells(runs: list[_Run], task: str) -> list[tuple[str, list[_Run]]]:
+    """(label, runs) per init mode and settings variant of ``task``, in the paper's order."""
+    cells: dict[tuple[int, str], list[_Run]] = {}
+    for r in runs:
+        if r.task == task:
+            cells.setdefault((MODE_ORDER.index(r.mode), r.variant), []).append(r)
+    return [(MODE_ORDER[m] + (f" [{v}]" if v else ""), group) for (m, v), group in sorted(cells.items())]
 
 
 def _at(run: _Run, step: int) -> float | None:
@@ -118,18 +136,19 @@ def _plot(runs: list[_Run], out: Path) -> None:
     tasks = sorted({r.task for r in runs})
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
-        for mode in MODE_ORDER:
-            group = [r for r in runs if r.task == task and r.mode == mode]
-            if not group:
-                continue
+        for k, (cell, group) in enumerate(_cells(runs, task)):
+            mode = group[0].mode
             grid = np.unique(np.concatenate([r.steps for r in group]))
             curves = np.array([np.interp(grid, r.steps, r.success, right=np.nan) for r in group])
             mean = np.nanmean(curves, axis=0)
-            label = f"{mode} ({len(group)} seed{'s' if len(group) > 1 else ''})"
-            ax.plot(grid, 100 * mean, color=MODE_COLOURS[mode], label=label)
+            colour = MODE_COLOURS[mode] if not group[0].variant else f"C{k}"
+            label = f"{cell} ({len(group)} seed{'s' if len(group) > 1 else ''})"
+            if any(r.split != "test" for r in group):
+                label += ", train objects"
+            ax.plot(grid, 100 * mean, color=colour, label=label)
             if len(group) > 1:
                 ax.fill_between(grid, 100 * np.nanmin(curves, axis=0), 100 * np.nanmax(curves, axis=0),
-                                color=MODE_COLOURS[mode], alpha=0.2, linewidth=0)
+                                color=colour, alpha=0.2, linewidth=0)
         ax.set_title(task)
         ax.set_xlabel("env steps")
         ax.set_ylim(-2, 102)
@@ -154,10 +173,8 @@ def _table(runs: list[_Run]) -> str:
              "dex evaluate % | wall min per run | env steps/s |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for task in sorted({r.task for r in runs}):
-        for mode in MODE_ORDER:
-            group = [r for r in runs if r.task == task and r.mode == mode]
-            if not group:
-                continue
+        for cell, group in _cells(runs, task):
+            mode = group[0].mode
             finals = np.array([r.success[-1] for r in group])
             point, paper_at = PAPER_EFFICIENCY[task]
             at = [_at(r, point) for r in group]
@@ -167,7 +184,7 @@ def _table(runs: list[_Run]) -> str:
             paper_point = f"{paper_at:.0f} at {point / 1e6:.1f} M" if (mode == "grasp" and paper_at) else "–"
             steps = sorted({int(r.steps[-1]) for r in group})
             lines.append(
-                f"| {task} | {mode} | {len(group)} | {', '.join(f'{s / 1e3:.0f} k' for s in steps)}"
+                f"| {task} | {cell}{'' if all(r.split == 'test' for r in group) else ' (train objects)'} | {len(group)} | {', '.join(f'{s / 1e3:.0f} k' for s in steps)}"
                 f"{'' if all(r.complete for r in group) else ' (unfinished)'} | "
                 f"{100 * finals.mean():.1f} ± {100 * finals.std():.1f} | {at_text} | "
                 f"{PAPER_FINAL.get((task, mode), '–')} | {paper_point} | "

@@ -17,6 +17,13 @@ this machine; README "Phase two" for the runs behind each choice):
 * ``hand_action`` "relative", ``grasp_start`` "execute": an action of 0 holds the hand closed on
   the planned grasp; with DexArt's absolute targets an action of 0 opens the hand to mid-range
   at the first step and the grasp prior is thrown away.
+* ``finger_target`` "part_surface": r_finger pulls each fingertip to the functional part's
+  surface, which the executed grasp already touches; to the goal point (the paper's red ball),
+  it pulls the hand off the planned grasp, which is often far along the lid from the ball. On
+  20 k steps from the grasp start (laptop, TRAIN placements, results/choices/): mean progress
+  0.62 against 0.27.
+* ``pick_bf16`` off: on this machine's AVX2 CPU (no native bfloat16) the bfloat16 winner search
+  is 4x slower than float32, not faster as on the machine ppo-on-cpu.md measured.
 """
 
 from __future__ import annotations
@@ -31,7 +38,7 @@ from stages.sim.tasks.config import (
     HAND_ACTIONS,
     INIT_MODES,
     WORKSPACES,
-    _check_choice,
+    check_choice,
 )
 
 
@@ -91,7 +98,7 @@ class RLSettings:
     hand_action: str = "relative"
     hand_action_scale: float = 0.5
     grasp_start: str = "execute"
-    finger_target: str = "goal_point"
+    finger_target: str = "part_surface"
     horizon: int = 250
     solver_iterations: int = 50
     workspace: str = "normal"
@@ -114,10 +121,10 @@ class RLSettings:
         check_range("max_grad_norm", self.max_grad_norm, low=0.0, low_open=True)
         check_range("log_std_init", self.log_std_init, low=-10.0, high=2.0)
         check_range("hand_action_scale", self.hand_action_scale, low=0.0, high=2.0, low_open=True)
-        _check_choice("hand_action", self.hand_action, HAND_ACTIONS)
-        _check_choice("grasp_start", self.grasp_start, GRASP_STARTS)
-        _check_choice("finger_target", self.finger_target, FINGER_TARGETS)
-        _check_choice("workspace", self.workspace, WORKSPACES)
+        check_choice("hand_action", self.hand_action, HAND_ACTIONS)
+        check_choice("grasp_start", self.grasp_start, GRASP_STARTS)
+        check_choice("finger_target", self.finger_target, FINGER_TARGETS)
+        check_choice("workspace", self.workspace, WORKSPACES)
         if (self.n_envs * self.n_steps) % self.batch_size:
             raise ConfigError(f"the rollout (n_envs x n_steps = {self.n_envs * self.n_steps}) must "
                               f"be a multiple of batch_size {self.batch_size}; change --n-steps or "
@@ -146,5 +153,5 @@ class RLSettings:
 
 
 def check_init_mode(mode: str) -> str:
-    _check_choice("init mode", mode, INIT_MODES)
+    check_choice("init mode", mode, INIT_MODES)
     return mode

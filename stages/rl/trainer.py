@@ -243,7 +243,7 @@ class Trainer:
         train = ("" if np.isnan(point["train_success"]) else
                  f", training episodes {int(point['train_episodes'])}: success "
                  f"{point['train_success']:.2f}, progress {point['train_progress']:.2f}")
-        typer.echo(f"{self.out.name} {point['step']:>8d} steps: test success {point['success']:.3f}, "
+        typer.echo(f"{self.out.name} {point['step']:>8d} steps: {self.spec.eval_split} success {point['success']:.3f}, "
                    f"progress {point['progress']:.3f}, return {point['return']:.1f}{train}; "
                    f"{rate:.0f} env steps/s", err=True)
 

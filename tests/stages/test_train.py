@@ -240,3 +240,16 @@ def test_ppo_updates_fit_the_value_and_favour_advantageous_actions(inits):
     assert abs(ratio0) < 1e-4  # before the update, the policy is the one that acted
     assert loss1 < 0.7 * loss0, (loss0, loss1)
     assert ratio1 > 0.0, ratio1  # advantageous actions became more likely
+
+
+def test_tensorboard_without_the_extra_is_a_one_line_error(tmp_path):
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("tensorboard is installed: the missing-extra error cannot be shown")
+    result = runner.invoke(app, ["train", "--task", "laptop", "--init", "fixed", "--out",
+                                 str(tmp_path / "x.zarr"), "--tensorboard", str(tmp_path / "tb")])
+    assert result.exit_code == 8 and "pip install -e '.[tensorboard]'" in result.output
+    assert len(result.output.strip().splitlines()) == 1

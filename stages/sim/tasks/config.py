@@ -85,7 +85,7 @@ class RewardConfig:
         for f in fields(self):
             if f.name != "finger_target":
                 check_range(f"reward.{f.name}", getattr(self, f.name))
-        _check_choice("finger_target", self.finger_target, FINGER_TARGETS)
+        check_choice("finger_target", self.finger_target, FINGER_TARGETS)
         if self.finger_lambda > 0:
             raise ConfigError(f"finger_lambda must be <= 0 (a ceiling on -distance), got "
                               f"{self.finger_lambda}")
@@ -205,13 +205,13 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         check_split(self.split)
-        _check_choice("hand_action", self.hand_action, HAND_ACTIONS)
-        _check_choice("grasp_start", self.grasp_start, GRASP_STARTS)
+        check_choice("hand_action", self.hand_action, HAND_ACTIONS)
+        check_choice("grasp_start", self.grasp_start, GRASP_STARTS)
         check_range("hand_action_scale", self.hand_action_scale, low=0.0, high=2.0, low_open=True)
         check_range("max_object_speed_mps", self.max_object_speed_mps, low=0.0, low_open=True)
         check_range("max_joint_speed_radps", self.max_joint_speed_radps, low=0.0, low_open=True)
-        _check_choice("workspace", self.workspace, WORKSPACES)
-        _check_choice("init_mode", self.init_mode, INIT_MODES)
+        check_choice("workspace", self.workspace, WORKSPACES)
+        check_choice("init_mode", self.init_mode, INIT_MODES)
         if self.init_mode != "fixed" and self.inits_path is None:
             raise ConfigError(f"init_mode {self.init_mode!r} starts from planned grasps; pass "
                               "inits_path=PATH of a dex.inits artifact (dex plan-inits)")
@@ -245,7 +245,7 @@ class EnvConfig:
         return cls(**kwargs)
 
 
-def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+def check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise UnknownNameError(f"unknown {name} {value!r}; expected one of {', '.join(choices)}")
 
