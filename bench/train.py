@@ -10,7 +10,8 @@ batch 500, 10 epochs), in the same process, one after the other:
 - baseline: plain SB3 as a new user runs it: 2 SubprocVecEnv workers x 1000 steps, torch on 2
   threads throughout, the point MLP as ``nn.Linear`` on (B, N, 3) then max.
 - ours (`dex train`'s defaults): 4 workers x 500 steps, one torch thread in the rollout and 2
-  in the update, the max-pool by gather with winners picked by a bfloat16 matmul.
+  in the update, the max-pool by gather (winners found without gradients, 32 samples at a time,
+  float32: exact).
 
 Prints, for each, env steps/s over the timed rollouts+updates (the first rollout and update,
 which include start-up, are not timed), the seconds per rollout and per update, and the ratio.

@@ -47,6 +47,7 @@ class EvaluateConfig:
         check_choice("workspace", self.workspace, WORKSPACES)
         check_range("--episodes-per-object", self.episodes_per_object, low=1)
         check_range("--workers", self.workers, low=1, high=64)
+        check_range("--seed", self.seed, low=0)
         if not self.run.exists():
             raise InputNotFoundError(f"{self.run} does not exist; train one with `dex train`")
         if self.test_inits is not None and not self.test_inits.exists():

@@ -48,8 +48,13 @@ MODE_COLOURS = {"fixed": "tab:gray", "mgp": "tab:blue", "mgpr": "tab:purple", "g
 class ReportConfig:
     inputs: list[Path] = field(default_factory=list)  # dex.run (and dex.eval) artifacts
     out: Path = Path("report")
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
+        from stages.core.errors import OutputExistsError
+
+        if (self.out / "report.md").exists() and not self.overwrite:
+            raise OutputExistsError(f"{self.out} holds a report; pass --overwrite to replace it")
         if not self.inputs:
             raise ConfigError("pass at least one dex.run artifact (dex train --out RUN.zarr)")
         for p in self.inputs:
@@ -98,7 +103,7 @@ def _load(cfg: ReportConfig) -> list[_Run]:
             m.get("eval", {}).get("split", "test"), dict(m.get("settings", {})))
     for ev in evals:
         run_hash = next((i["content_hash"] for i in ev.header["inputs"] if i["schema"] == "dex.run"), None)
-        if run_hash in runs and ev.meta.get("workspace") == "normal":
+        if run_hash in runs and ev.meta.get("workspace") == "normal" and ev.meta.get("split") == "test":
             runs[run_hash].evaluation = float(ev.meta["success"])
     if not runs:
         raise ConfigError("no dex.run artifact among the inputs; pass the runs of dex train")
@@ -118,12 +123,10 @@ def _cells(runs: list[_Run], task: str) -> list[tuple[str, list[_Run]]]:
     return [(MODE_ORDER[m] + (f" [{v}]" if v else ""), group) for (m, v), group in sorted(cells.items())]
 
 
-def _at(run: _Run, step: int) -> float | None:
-    """Success at the first curve point at or after ``step`` (None if the run stopped short)."""
-    import numpy as np
-
+def _at(run: _Run, step: int) -> tuple[float, int] | None:
+    """(success, step) at the first curve point at or after ``step`` (None: the run stopped short)."""
     hits = np.flatnonzero(run.steps >= step)
-    return None if len(hits) == 0 else float(run.success[hits[0]])
+    return None if len(hits) == 0 else (float(run.success[hits[0]]), int(run.steps[hits[0]]))
 
 
 def _plot(runs: list[_Run], out: Path) -> None:
@@ -179,7 +182,8 @@ def _table(runs: list[_Run]) -> str:
             point, paper_at = PAPER_EFFICIENCY[task]
             at = [_at(r, point) for r in group]
             at_text = ("–" if any(a is None for a in at) else
-                       f"{100 * np.mean(at):.1f} at {point / 1e6:.1f} M")
+                       f"{100 * np.mean([a[0] for a in at]):.1f} at "
+                       f"{', '.join(sorted({f'{a[1] / 1e6:.2f}' for a in at}))} M")
             evals = [r.evaluation for r in group if r.evaluation is not None]
             paper_point = f"{paper_at:.0f} at {point / 1e6:.1f} M" if (mode == "grasp" and paper_at) else "–"
             steps = sorted({int(r.steps[-1]) for r in group})
@@ -218,5 +222,6 @@ def run(cfg: ReportConfig) -> Path:
 def cli(
     inputs: Annotated[list[Path], typer.Argument(help="dex.run artifacts (and dex.eval ones).")],
     out: Annotated[Path, typer.Option(help="Folder for curves.png and report.md.")] = Path("report"),
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing report.")] = False,
 ) -> None:
-    run(ReportConfig(inputs=list(inputs), out=out))
+    run(ReportConfig(inputs=list(inputs), out=out, overwrite=overwrite))

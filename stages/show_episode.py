@@ -33,6 +33,7 @@ class ShowEpisodeConfig:
     seed: int = 0
     test_inits: Path | None = None
     split: str = "test"
+    workspace: str = "normal"  # placement area, as dex evaluate --workspace
     every: int = 2  # render every n-th control step
     size: int = 240  # frame height in pixels (width 4/3 of it)
     fps: int = 12
@@ -42,6 +43,10 @@ class ShowEpisodeConfig:
         from stages.sim.objects import check_split
 
         check_split(self.split)
+        from stages.sim.tasks.config import WORKSPACES, check_choice
+
+        check_choice("workspace", self.workspace, WORKSPACES)
+        check_range("--seed", self.seed, low=0)
         check_range("--every", self.every, low=1, high=1000)
         check_range("--size", self.size, low=32, high=2048)
         check_range("--fps", self.fps, low=1, high=100)
@@ -92,7 +97,7 @@ def run(cfg: ShowEpisodeConfig) -> Path:
     if mode != "fixed" and inits is None:
         raise ConfigError(f"{cfg.run} starts from planned grasps; pass --test-inits INITS.zarr")
     env = make_env(task, env_kwargs(task, cfg.split, mode, inits, settings.env_options(),
-                                    settings.workspace))
+                                    cfg.workspace))
     policy = inference_policy(env.observation_space, env.action_space, state.policy)
     frames: list[Image.Image] = []
 
@@ -132,11 +137,13 @@ def cli(
     seed: Annotated[int, typer.Option(help="Seed of the env's draws (as dex evaluate --seed).")] = 0,
     test_inits: Annotated[Path | None, typer.Option(help="dex.inits of the split (default: the run's).")] = None,
     split: Annotated[str, typer.Option(help="Object instances: test or train.")] = "test",
+    workspace: Annotated[str, typer.Option(help="Placement area: normal or big (16x).")] = "normal",
     every: Annotated[int, typer.Option(help="Render every n-th control step.")] = 2,
     size: Annotated[int, typer.Option(help="Frame height in pixels.")] = 240,
     fps: Annotated[int, typer.Option(help="GIF frames per second.")] = 12,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing output.")] = False,
 ) -> None:
     run(ShowEpisodeConfig(run=run_path, out=out, instance=instance, placement_seed=placement_seed,
-                          seed=seed, test_inits=test_inits, split=split, every=every, size=size,
+                          seed=seed, test_inits=test_inits, split=split, workspace=workspace,
+                          every=every, size=size,
                           fps=fps, overwrite=overwrite))

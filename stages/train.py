@@ -68,6 +68,9 @@ class TrainConfig:
                           ("eval_workers", 1), ("checkpoint_every", 1)):
             check_range(f"--{name.replace('_', '-')}", getattr(self, name), low=low)
         check_range("--max-minutes", self.max_minutes, low=0.0)
+        check_range("--eval-workers", self.eval_workers, high=64)
+        # SB3 seeds numpy's legacy generator with it; resumed sessions offset the env seeds.
+        check_range("--seed", self.seed, low=0, high=2**31 - 1)
         if self.init != "fixed" and self.inits is None:
             raise ConfigError(f"--init {self.init} starts from planned grasps; pass --inits "
                               "INITS.zarr (dex plan-inits --split train)")
@@ -89,6 +92,11 @@ class TrainConfig:
         if self.out.exists() and not (self.overwrite or self.resume):
             raise OutputExistsError(f"{self.out} exists; pass --overwrite to replace it or "
                                     "--resume to extend it")
+        from stages.rl.runs import checkpoint_path
+
+        if checkpoint_path(self.out).exists() and not (self.overwrite or self.resume):
+            raise OutputExistsError(f"{checkpoint_path(self.out)} holds an unfinished run; pass "
+                                    "--resume to continue it or --overwrite to start afresh")
 
 
 def run(cfg: TrainConfig) -> Path:

@@ -41,7 +41,8 @@ def inference_policy(observation_space: gym.spaces.Dict, action_space: gym.space
     from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
     kwargs = policy_kwargs(None, pick_bf16, 0.0)
-    policy = MultiInputActorCriticPolicy(observation_space, action_space, lambda _: 0.0, **kwargs)
+    with torch.random.fork_rng():  # its throwaway initial weights must not move torch's generator
+        policy = MultiInputActorCriticPolicy(observation_space, action_space, lambda _: 0.0, **kwargs)
     load_state_arrays(policy, weights)
     policy.set_training_mode(False)
     return policy

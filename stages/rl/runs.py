@@ -54,6 +54,7 @@ class RunState:
     optimizer: dict[str, np.ndarray] = field(default_factory=dict)
     curve: list[dict[str, float]] = field(default_factory=list)  # CURVE_KEYS + step
     timing: list[dict[str, float]] = field(default_factory=list)  # TIMING_KEYS per point
+    provenance: dict[str, Any] = field(default_factory=dict)  # the header's, as read
 
     @property
     def steps(self) -> int:
@@ -95,7 +96,8 @@ def read_run(path: str | os.PathLike[str]) -> tuple[RunState, Artifact]:
     timing_cols = (art.header.get("provenance") or {}).get("curve", {})
     timing = [{k: _float(timing_cols.get(k, [None] * len(curve))[i]) for k in TIMING_KEYS}
               for i in range(len(curve))]
-    return RunState(meta, policy, optimizer, curve, timing), art
+    return RunState(meta, policy, optimizer, curve, timing,
+                    dict(art.header.get("provenance") or {})), art
 
 
 def _float(value: Any) -> float:

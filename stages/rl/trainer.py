@@ -117,23 +117,56 @@ class Trainer:
         self.stop = False
         self.state = self._resumed() if resume else None
         self._wall0 = time.perf_counter()
-        self._wall_before = 0.0  # wall seconds of earlier sessions of a resumed run
-        self._eval_s = 0.0
-        if self.state is not None and self.state.timing:
-            self._wall_before = float(self.state.timing[-1]["wall_s"])
+        # Wall and evaluation seconds of earlier sessions of a resumed run, as its last write saw them.
+        self._wall_before = 0.0
+        self._eval_before = 0.0
+        if self.state is not None:
+            self._wall_before = float(self.state.provenance.get("wall_s", 0.0))
+            self._eval_before = float(self.state.provenance.get("eval_s", 0.0))
+            self._check_resumable(self.state)
+        self._eval_s = 0.0  # evaluation seconds of this session
+        # (steps, training seconds) where a resumed session started: its first rate's origin.
+        self._resumed_at = (None if self.state is None else
+                            (self.state.steps, self._wall_before - self._eval_before))
 
     # ---- resume ------------------------------------------------------------------------
     def _resumed(self) -> RunState | None:
-        for path in (self.ckpt, self.out):
-            if path.exists():
-                state, _ = read_run(path)
-                log.info("resuming %s from %s at %d steps", self.out, path, state.steps)
-                return state
-        return None
+        """The checkpoint or the finished output, whichever has more steps."""
+        found = [read_run(path)[0] for path in (self.out, self.ckpt) if path.exists()]
+        if not found:
+            return None
+        state = max(found, key=lambda st: st.steps)
+        log.info("resuming %s at %d steps", self.out, state.steps)
+        return state
+
+    def _check_resumable(self, state: RunState) -> None:
+        """Refuse to continue a run with other settings than it was trained with."""
+        from stages.core.errors import ConfigError
+
+        spec, m = self.spec, state.meta
+        now = {"task": spec.task, "init_mode": spec.init_mode, "seed": spec.seed,
+               "eval split": spec.eval_split, "eval episodes per object": spec.eval_per_object,
+               "eval every": spec.eval_every}
+        was = {"task": m.get("task"), "init_mode": m.get("init_mode"), "seed": m.get("seed"),
+               "eval split": m.get("eval", {}).get("split"),
+               "eval episodes per object": m.get("eval", {}).get("episodes_per_object"),
+               "eval every": m.get("eval", {}).get("every")}
+        free = {"update_threads", "rollout_threads"}  # may change between sessions
+        stored = {k: v for k, v in m.get("settings", {}).items() if k not in free}
+        current = {k: v for k, v in spec.settings.to_dict().items() if k not in free}
+        differ = [k for k in now if now[k] != was[k]]
+        differ += [k for k in current if stored.get(k) != current[k]]
+        if differ:
+            raise ConfigError(f"--resume: {self.out} was trained with other {', '.join(differ)} "
+                              f"({', '.join(f'{k}={was.get(k, stored.get(k))!r}' for k in differ)}); "
+                              "pass the run's own options, or start a new run")
+
+    def session_s(self) -> float:
+        return time.perf_counter() - self._wall0
 
     # ---- wall clock --------------------------------------------------------------------
     def wall_s(self) -> float:
-        return self._wall_before + time.perf_counter() - self._wall0
+        return self._wall_before + self.session_s()
 
     # ---- the run -----------------------------------------------------------------------
     def run(self) -> Artifact:
@@ -149,8 +182,10 @@ class Trainer:
         set_random_seed(spec.seed)
         kwargs = env_kwargs(spec.task, "train", spec.init_mode, spec.inits, s.env_options(),
                             s.workspace)
+        # The curve's episodes are in the normal workspace, as its inits were planned (and as
+        # dex evaluate's default), whatever the training placements.
         self.test_kwargs = env_kwargs(spec.task, spec.eval_split, spec.init_mode, spec.test_inits,
-                                      s.env_options(), s.workspace)
+                                      s.env_options(), "normal")
         start_steps = 0 if self.state is None else self.state.steps
         venv = vec_env(spec.task, kwargs, s.n_envs, seed=spec.seed + 1000 * (start_steps // s.rollout))
         if s.norm_reward:
@@ -173,10 +208,15 @@ class Trainer:
                 self.state = RunState(meta={}, policy={})
             self.model, self.venv = model, venv
             remaining = spec.steps - model.num_timesteps
+            if remaining <= 0 and self.state.meta.get("complete"):
+                return read_run(self.out)[1] if self.out.exists() else read_run(self.ckpt)[1]
             if remaining > 0:
-                model.learn(remaining, callback=_RunCallback.make(self), reset_num_timesteps=False,
+                model.learn(remaining, callback=_RunCallback.make(self),
+                            reset_num_timesteps=self.state.meta == {},
                             progress_bar=spec.progress_bar and sys.stderr.isatty(),
-                            tb_log_name=self.out.stem)
+                            tb_log_name=f"{spec.task}-{spec.init_mode}-{spec.seed}")
+            if self.stop:  # --max-minutes: the checkpoint at the last rollout start holds it all
+                return read_run(self.ckpt)[1]
             if not self.state.curve or self.state.curve[-1]["step"] != model.num_timesteps:
                 self._evaluate(model)
             complete = model.num_timesteps >= spec.steps
@@ -202,9 +242,10 @@ class Trainer:
         if steps > 0 and steps % spec.checkpoint_every < spec.settings.rollout:
             if steps > self.state.meta.get("steps", 0):
                 self._write(model, self.ckpt, complete=False, overwrite=True)
-        if spec.max_wall_s and self.wall_s() > spec.max_wall_s:
+        if spec.max_wall_s and self.session_s() > spec.max_wall_s and steps < spec.steps:
             log.warning("stopping at %d steps: --max-minutes reached; continue with --resume", steps)
-            self._write(model, self.ckpt, complete=False, overwrite=True)
+            if steps > self.state.meta.get("steps", 0) or not self.ckpt.exists():
+                self._write(model, self.ckpt, complete=False, overwrite=True)
             self.stop = True
 
     def _evaluate(self, model: Any) -> None:
@@ -227,8 +268,11 @@ class Trainer:
         timing = self.state.timing
         prev_step = self.state.curve[-1]["step"] if self.state.curve else point["step"]
         prev_train = (timing[-1]["wall_s"] - timing[-1]["eval_s"]) if timing else 0.0
-        eval_total = (timing[-1]["eval_s"] if timing else 0.0) + (time.perf_counter() - t0)
+        eval_total = self._eval_before + self._eval_s
         train_wall = wall - eval_total
+        if self._resumed_at is not None:  # the first point of a resumed session: from its start
+            prev_step, prev_train = self._resumed_at
+            self._resumed_at = None
         rate = ((point["step"] - prev_step) / max(train_wall - prev_train, 1e-9)
                 if point["step"] > prev_step else float("nan"))
         self.state.curve.append(point)
@@ -270,7 +314,8 @@ class Trainer:
             "action_dim": int(model.action_space.shape[0]),
             "sb3_version": stable_baselines3.__version__,
         }
-        provenance = {"host": platform.node(), "wall_s": self.wall_s(), "eval_s": self._eval_s,
+        provenance = {"host": platform.node(), "wall_s": self.wall_s(),
+                      "eval_s": self._eval_before + self._eval_s,
                       "python": platform.python_version()}
         return write_run(path, self.state, config=self.config, inputs=self.inputs,
                          provenance=provenance, overwrite=overwrite)

@@ -253,3 +253,22 @@ def test_tensorboard_without_the_extra_is_a_one_line_error(tmp_path):
                                  str(tmp_path / "x.zarr"), "--tensorboard", str(tmp_path / "tb")])
     assert result.exit_code == 8 and "pip install -e '.[tensorboard]'" in result.output
     assert len(result.output.strip().splitlines()) == 1
+
+
+def test_max_minutes_stops_at_a_checkpoint_and_resume_refuses_other_settings(inits, tmp_path):
+    from stages.rl.runs import checkpoint_path, read_run
+
+    out = tmp_path / "stopped.zarr"
+    result = _train(inits, out, "--steps", "600", "--max-minutes", "0.001")
+    assert result.exit_code == 0, result.output
+    assert not out.exists() and "stopped; --resume continues" in result.output
+    state, _ = read_run(checkpoint_path(out))
+    assert state.steps == 0 and not state.meta["complete"]
+    assert [p["step"] for p in state.curve] == [0]  # no extra step and no extra point
+    # A plain rerun would throw the checkpoint away: it is refused.
+    result = _train(inits, out, "--steps", "600")
+    assert result.exit_code == 12 and "--resume" in result.output
+    # Resuming with another init mode or reward is refused with one line.
+    result = _train(inits, out, "--steps", "600", "--resume", "--finger-target", "goal_point")
+    assert result.exit_code == 8 and "finger_target" in result.output, result.output
+    assert len(result.output.strip().splitlines()) == 1
