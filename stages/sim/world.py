@@ -386,6 +386,12 @@ class World:
                     groups.add(self._finger_group_of[link])
         return HandContacts(frozenset(groups), palm, len(arm))
 
+    @property
+    def palm_link(self) -> int:
+        """The hand link whose contact with the functional part is DexArt's palm contact."""
+        self._require_robot()
+        return self._palm_link
+
     def refresh_contacts(self) -> None:
         """Recompute contact points without stepping (after teleporting bodies at a reset)."""
         p.performCollisionDetection(physicsClientId=self.client)

@@ -373,12 +373,13 @@ def test_part_surface_finger_term_is_zero_distance_in_contact_and_the_gap_elsewh
                grasp_start="execute", hand_action="relative", reward=rc).unwrapped
     env.reset(seed=0, options={"instance": 0, "placement_seed": 0})
     _, _, _, _, info = env.step(np.zeros(22))
-    d = env._tip_part_distances()
+    d = env._tip_part_distances(palm=True)  # laptop's success needs the palm on the lid
     world = env.world
-    for tip, got in zip(env._distal_links, d, strict=True):
+    assert len(d) == 5
+    for tip, got in zip([*env._distal_links, world.palm_link], d, strict=True):
         hits = p.getClosestPoints(world.robot.body_id, world.object_id, 0.5, linkIndexA=tip,
                                   linkIndexB=world.functional_link, physicsClientId=world.client)
         assert got == pytest.approx(max(0.0, min(h[8] for h in hits)), abs=1e-9)
-    assert (d < 2e-3).sum() >= 2  # the closed fingers touch the lid
+    assert (d[:4] < 2e-3).sum() >= 2  # the closed fingers touch the lid
     assert info["r_finger"] == pytest.approx(float(np.minimum(-d, rc.finger_lambda).sum()), abs=2e-3)
     env.close()

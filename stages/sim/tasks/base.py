@@ -243,17 +243,19 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         info = {**status, **terms, **self.episode, "sim_unstable": False, **self._labels_info()}
         return obs, float(terms["reward"]), False, truncated, info
 
-    def _tip_part_distances(self) -> NDArray[np.float64]:
+    def _tip_part_distances(self, palm: bool = False) -> NDArray[np.float64]:
         """(4,) each finger's distal link's closest distance to the functional part (0 in
-        contact), at most `FINGER_SURFACE_MAX_M`. The tip frames themselves have no shape: the
-        distance is their parent's, the link with the fingertip's collision capsule."""
+        contact), at most `FINGER_SURFACE_MAX_M`; with ``palm``, (5,): the palm link's last.
+        The tip frames themselves have no shape: the distance is their parent's, the link with
+        the fingertip's collision capsule."""
         world = self.world
         robot = world.robot
         if getattr(self, "_distal_links", None) is None:
             self._distal_links = [p.getJointInfo(robot.body_id, tip, physicsClientId=world.client)[16]
                                   for tip in robot.tip_links.tolist()]
-        out = np.full(len(robot.tip_links), FINGER_SURFACE_MAX_M)
-        for i, tip in enumerate(self._distal_links):
+        links = self._distal_links + ([world.palm_link] if palm else [])
+        out = np.full(len(links), FINGER_SURFACE_MAX_M)
+        for i, tip in enumerate(links):
             for link in world.functional_links:
                 hits = p.getClosestPoints(robot.body_id, world.object_id, FINGER_SURFACE_MAX_M,
                                           linkIndexA=tip, linkIndexB=link,
@@ -352,8 +354,12 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     def _reward_terms(self, sim: _SimState, prev: _SimState, status: dict[str, Any]) -> dict[str, float]:
         """Every term of R = alpha r_in + beta r_co + eta r_re (config.py gives the reading)."""
         rc, hand = self.cfg.reward, sim.hand
-        distances = (self._tip_part_distances() if rc.finger_target == "part_surface"
-                     else np.linalg.norm(hand.tips - sim.part.goal_point, axis=1))
+        if rc.finger_target == "part_surface":
+            # The fingertips and, where success needs the palm on the part (laptop, faucet),
+            # the palm: what DexArt's "grasped" counts.
+            distances = self._tip_part_distances(palm=self.rules.grasp.needs_palm)
+        else:
+            distances = np.linalg.norm(hand.tips - sim.part.goal_point, axis=1)
         r_finger = float(np.minimum(-distances, rc.finger_lambda).sum())
         palm_turn = hand.palm_rot @ self._palm_R0.T
         part_turn = sim.part.link_rot @ self._part_R0.T

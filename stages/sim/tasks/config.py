@@ -78,7 +78,8 @@ class RewardConfig:
     arm_qvel_weight: float = 1.0  # weight of q_vel in r_robot (the paper's 1)
     collision_weight: float = 1.0  # weight of each colliding arm link in r_en (the paper's 1)
     # X_object of r_finger: "goal_point" (the part's red ball) or "part_surface" (each
-    # fingertip's closest point on the functional part, pybullet's closest points).
+    # fingertip's closest point on the functional part, pybullet's closest points; where the
+    # task's success needs the palm on the part, laptop and faucet, the palm link's too).
     finger_target: str = "goal_point"
 
     def __post_init__(self) -> None:
