@@ -65,7 +65,7 @@ class PointMLP(nn.Module):
 
 
 # Samples per block of the winner search: a (32, 608, 256) block stays in cache, the whole
-# (500, 608, 256) minibatch (311 MB) does not (1.4-1.6x faster on this machine's CPU).
+# (500, 608, 256) minibatch (311 MB) does not (bench/pointnet.py: 1.2x the whole-batch search).
 PICK_BLOCK = 32
 
 

@@ -23,7 +23,7 @@ this machine; README "Phase two" for the runs behind each choice):
   20 k steps from the grasp start (laptop, TRAIN placements, results/choices/): mean progress
   0.62 against 0.27.
 * ``pick_bf16`` off: on this machine's AVX2 CPU (no native bfloat16) the bfloat16 winner search
-  is 4x slower than float32, not faster as on the machine ppo-on-cpu.md measured.
+  is several times slower than float32 (bench/pointnet.py), not faster as ppo-on-cpu.md measured.
 """
 
 from __future__ import annotations
