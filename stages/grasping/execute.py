@@ -138,7 +138,7 @@ class GraspExecution:
     object_turned_rad: float
     knocked: bool
     steps: int
-    targets: NDArray[np.float64]
+    targets: tuple[float, ...]
 
     @property
     def grasped(self) -> bool:
@@ -386,5 +386,5 @@ def execute_grasp(world: World, pregrasp_qpos: ArrayLike, grasp_qpos: ArrayLike,
         object_turned_rad=turned,
         knocked=moved > s.knocked_m or turned > s.knocked_rad,
         steps=steps,
-        targets=targets.copy(),
+        targets=tuple(float(t) for t in targets),
     )

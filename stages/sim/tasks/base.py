@@ -272,7 +272,7 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         inits = self.inits
         done = execute_grasp(self.world, inits.pregrasp_qpos[row], inits.qpos["grasp"][row],
                              int(inits.hand_type[row]))
-        return np.clip(done.targets[ARM_DOF:], self._hand_lower, self._hand_upper)
+        return np.clip(np.asarray(done.targets[ARM_DOF:]), self._hand_lower, self._hand_upper)
 
     def _hand_targets(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
         """The 16 hand joint targets of a clipped action (absolute or relative, see EnvConfig)."""
