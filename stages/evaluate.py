@@ -65,7 +65,7 @@ def run(cfg: EvaluateConfig) -> Path:
     from stages.rl.config import RLSettings
     from stages.rl.envs import env_kwargs
     from stages.rl.evaluation import Evaluator, PolicySpec, episodes_for
-    from stages.rl.runs import read_run
+    from stages.rl.runs import read_run, run_test_inits
 
     state, run_art = read_run(cfg.run)
     m = state.meta
@@ -76,7 +76,7 @@ def run(cfg: EvaluateConfig) -> Path:
     settings = RLSettings.from_dict(m["settings"])
     inits = cfg.test_inits
     if inits is None and cfg.split == "test" and cfg.workspace == m["settings"]["workspace"]:
-        inits = _run_test_inits(run_art)
+        inits = run_test_inits(run_art)
     if mode != "fixed" and inits is None:
         raise ConfigError(f"{cfg.run} starts from planned grasps; pass --test-inits INITS.zarr of "
                           f"the {cfg.split} split")
@@ -114,12 +114,6 @@ def run(cfg: EvaluateConfig) -> Path:
                f"{success.mean():.3f}, mean final progress {results['progress'].mean():.3f}; "
                f"per object {rows}")
     return cfg.out
-
-
-def _run_test_inits(run_art) -> Path | None:
-    """The run's own --test-inits, if it still exists."""
-    path = run_art.header.get("config", {}).get("test_inits")
-    return Path(path) if path and Path(path).exists() else None
 
 
 def cli(

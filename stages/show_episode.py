@@ -41,10 +41,9 @@ class ShowEpisodeConfig:
 
     def __post_init__(self) -> None:
         from stages.sim.objects import check_split
-
-        check_split(self.split)
         from stages.sim.tasks.config import WORKSPACES, check_choice
 
+        check_split(self.split)
         check_choice("workspace", self.workspace, WORKSPACES)
         check_range("--seed", self.seed, low=0)
         check_range("--every", self.every, low=1, high=1000)
@@ -84,16 +83,13 @@ def run(cfg: ShowEpisodeConfig) -> Path:
     from stages.rl.envs import env_kwargs, make_env
     from stages.rl.evaluation import Episode, _reset_seed, run_episode
     from stages.rl.policy import inference_policy
-    from stages.rl.runs import read_run
+    from stages.rl.runs import read_run, run_test_inits
 
     state, art = read_run(cfg.run)
     m = state.meta
     task, mode = m["task"], m["init_mode"]
     settings = RLSettings.from_dict(m["settings"])
-    inits = cfg.test_inits
-    if inits is None:
-        path = art.header.get("config", {}).get("test_inits")
-        inits = Path(path) if path and Path(path).exists() else None
+    inits = cfg.test_inits if cfg.test_inits is not None else run_test_inits(art)
     if mode != "fixed" and inits is None:
         raise ConfigError(f"{cfg.run} starts from planned grasps; pass --test-inits INITS.zarr")
     env = make_env(task, env_kwargs(task, cfg.split, mode, inits, settings.env_options(),

@@ -102,3 +102,9 @@ def read_run(path: str | os.PathLike[str]) -> tuple[RunState, Artifact]:
 
 def _float(value: Any) -> float:
     return float("nan") if value is None else float(value)
+
+
+def run_test_inits(art: Artifact) -> Path | None:
+    """The ``--test-inits`` a run was trained with, if it is still at that path."""
+    path = art.header.get("config", {}).get("test_inits")
+    return Path(path) if path and Path(path).exists() else None
