@@ -137,7 +137,7 @@ def _plot(runs: list[_Run], out: Path) -> None:
     import numpy as np
 
     tasks = sorted({r.task for r in runs})
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(max(5.5, 4.2 * len(tasks)), 3.6), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
         for k, (cell, group) in enumerate(_cells(runs, task)):
             mode = group[0].mode
