@@ -27,6 +27,7 @@ import numpy as np
 import typer
 
 from stages.core.errors import ConfigError, InputNotFoundError
+from stages.core.files import write_file_atomically
 
 # The paper's reported numbers (success %, test objects; dexart-benchmark.md), for the table.
 PAPER_FINAL = {  # (task, init mode) -> final success %
@@ -202,18 +203,14 @@ def run(cfg: ReportConfig) -> Path:
     runs = _load(cfg)
     cfg.out.mkdir(parents=True, exist_ok=True)
     png, md = cfg.out / "curves.png", cfg.out / "report.md"
-    tmp_png = cfg.out / ".curves.partial.png"
-    _plot(runs, tmp_png)
-    tmp_png.replace(png)
+    write_file_atomically(png, lambda tmp: _plot(runs, tmp))
     text = ("# dex report\n\nTest success of each run's deterministic policy on its fixed test "
             "episodes (the curve's last point; `dex evaluate` where given). The paper's numbers "
             "are from its Table I and its learning-efficiency claims (DexArt's benchmark on "
             "PartNet-Mobility objects, not ours).\n\n" + _table(runs) + "\n\nRuns:\n\n"
             + "\n".join(f"- `{r.path}`: {r.task} {r.mode} seed {r.seed}, {int(r.steps[-1])} steps"
                         for r in runs) + "\n\n![curves](curves.png)\n")
-    tmp_md = cfg.out / ".report.partial.md"
-    tmp_md.write_text(text)
-    tmp_md.replace(md)
+    write_file_atomically(md, lambda tmp: tmp.write_text(text))
     typer.echo(f"wrote {png} and {md}: {len(runs)} runs over "
                f"{len({(r.task, r.mode) for r in runs})} task/init cells")
     return cfg.out

@@ -75,10 +75,9 @@ def render_frame(env, size: int):
 
 
 def run(cfg: ShowEpisodeConfig) -> Path:
-    import os
-
     from PIL import Image, ImageDraw
 
+    from stages.core.files import write_file_atomically
     from stages.rl.config import RLSettings
     from stages.rl.envs import env_kwargs, make_env
     from stages.rl.evaluation import Episode, _reset_seed, run_episode
@@ -114,10 +113,8 @@ def run(cfg: ShowEpisodeConfig) -> Path:
         result = run_episode(env, policy, episode, frame=frame)
     finally:
         env.close()
-    cfg.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = cfg.out.parent / f".{cfg.out.name}.partial.gif"
-    frames[0].save(tmp, save_all=True, append_images=frames[1:], duration=int(1000 / cfg.fps), loop=0)
-    os.replace(tmp, cfg.out)
+    write_file_atomically(cfg.out, lambda tmp: frames[0].save(
+        tmp, save_all=True, append_images=frames[1:], duration=int(1000 / cfg.fps), loop=0))
     typer.echo(f"wrote {cfg.out}: {len(frames)} frames of {task} {mode} on {cfg.split} instance "
                f"{cfg.instance}, placement seed {cfg.placement_seed}: "
                f"{'success' if result['success'] else 'no success'}, final progress "

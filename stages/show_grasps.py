@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from stages.core.artifacts import read_artifact
 from stages.core.errors import ConfigError, OutputExistsError
+from stages.core.files import write_file_atomically
 from stages.grasping.grasp_array import GraspSet, ParallelJawGripper, read_grasps
 from stages.sim.layout import PointLabel
 
@@ -241,11 +242,10 @@ def run(cfg: ShowGraspsConfig) -> Path:
                  ", no collision-free dexterous grasp" if hand is None else ", chosen Allegro grasp")
     fig.suptitle(f"scene {i}: {len(grasps)} grasps ({len(drawn)} drawn){widths}; functional part "
                  f"{part_source}, {int(functional.sum())} points{hand_note}")
-    cfg.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = cfg.out.with_name(f".{cfg.out.name}.partial.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(cfg.out)
+    try:
+        write_file_atomically(cfg.out, fig.savefig)
+    finally:
+        plt.close(fig)
     typer.echo(f"wrote {cfg.out}: scene {i}, {len(drawn)} of {len(grasps)} grasps drawn"
                + ("" if hand is None else ", with the chosen hand"))
     return cfg.out

@@ -73,9 +73,9 @@ def max_pooled(mlp: PointMLP, x: torch.Tensor, gather: bool = True,
                pick_bf16: bool = False) -> torch.Tensor:
     """``mlp(x).max(dim=1).values`` for (B, N, D) ``x``: (B, C).
 
-    Without gradients, ``PICK_BLOCK`` samples at a time. With ``gather`` and gradients on, each channel's winning point is found without gradients,
-    ``PICK_BLOCK`` samples at a time, and the features are recomputed, with gradients, at the
-    winners only: the same value and the same gradient (max-pooling routes it to the winner
+    Without gradients, the max is taken ``PICK_BLOCK`` samples at a time. With ``gather`` and
+    gradients on, each channel's winning point is found without gradients, ``PICK_BLOCK``
+    samples at a time, and the features are recomputed, with gradients, at the winners only: the same value and the same gradient (max-pooling routes it to the winner
     alone), without a (B, N, C) graph. ``pick_bf16`` finds the winners with bfloat16 matmuls
     (the value and gradient at the winners stay float32; where two points nearly tie, the
     runner-up may be taken; only faster on CPUs with native bfloat16, not on AVX2 ones).

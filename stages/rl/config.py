@@ -32,14 +32,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from stages.core.errors import ConfigError, check_range
-from stages.sim.tasks.config import (
-    FINGER_TARGETS,
-    GRASP_STARTS,
-    HAND_ACTIONS,
-    INIT_MODES,
-    WORKSPACES,
-    check_choice,
-)
+from stages.sim.tasks.config import INIT_MODES, EnvConfig, RewardConfig, check_choice
 
 
 @dataclass(frozen=True)
@@ -120,11 +113,8 @@ class RLSettings:
         check_range("vf_coef", self.vf_coef, low=0.0)
         check_range("max_grad_norm", self.max_grad_norm, low=0.0, low_open=True)
         check_range("log_std_init", self.log_std_init, low=-10.0, high=2.0)
-        check_range("hand_action_scale", self.hand_action_scale, low=0.0, high=2.0, low_open=True)
-        check_choice("hand_action", self.hand_action, HAND_ACTIONS)
-        check_choice("grasp_start", self.grasp_start, GRASP_STARTS)
-        check_choice("finger_target", self.finger_target, FINGER_TARGETS)
-        check_choice("workspace", self.workspace, WORKSPACES)
+        # The env's fields are checked where the env defines them.
+        EnvConfig(workspace=self.workspace, **self.env_options())
         if (self.n_envs * self.n_steps) % self.batch_size:
             raise ConfigError(f"the rollout (n_envs x n_steps = {self.n_envs * self.n_steps}) must "
                               f"be a multiple of batch_size {self.batch_size}; change --n-steps or "
@@ -136,8 +126,6 @@ class RLSettings:
 
     def env_options(self) -> dict[str, Any]:
         """The `EnvConfig` fields these settings fix (the init mode and split come per env)."""
-        from stages.sim.tasks.config import RewardConfig
-
         return {"hand_action": self.hand_action, "hand_action_scale": self.hand_action_scale,
                 "grasp_start": self.grasp_start, "horizon": self.horizon,
                 "solver_iterations": self.solver_iterations,

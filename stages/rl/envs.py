@@ -18,13 +18,11 @@ EPISODE_KEYS: tuple[str, ...] = ("success_ever", "progress", "grasped", "palm_co
 
 
 def env_kwargs(task: str, split: str, init_mode: str, inits: Path | None, options: dict[str, Any],
-               workspace: str = "normal", instances: tuple[int, ...] | None = None) -> dict[str, Any]:
+               workspace: str = "normal") -> dict[str, Any]:
     """Keyword arguments of ``gymnasium.make`` for one of a run's envs."""
     kwargs = {"split": split, "init_mode": init_mode, "workspace": workspace, **options}
     if init_mode != "fixed":
         kwargs["inits_path"] = inits
-    if instances is not None:
-        kwargs["instances"] = instances
     return kwargs
 
 
@@ -36,17 +34,12 @@ def make_env(task: str, kwargs: dict[str, Any]) -> gym.Env:
     return gym.make(ENV_IDS[task], disable_env_checker=True, **kwargs).unwrapped
 
 
-def _one_thread() -> None:
-    import torch
-
-    torch.set_num_threads(1)
-
-
 def _monitored(task: str, kwargs: dict[str, Any]) -> Callable[[], gym.Env]:
     def build() -> gym.Env:
+        import torch
         from stable_baselines3.common.monitor import Monitor
 
-        _one_thread()
+        torch.set_num_threads(1)
         return Monitor(make_env(task, kwargs), info_keywords=EPISODE_KEYS)
 
     return build

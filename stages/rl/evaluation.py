@@ -40,13 +40,13 @@ class Episode:
 
 
 def episodes_for(task: str, split: str, init_mode: str, inits: Path | None, per_object: int,
-                 seed: int, instances: Sequence[int] | None = None) -> list[Episode]:
+                 seed: int) -> list[Episode]:
     """The fixed evaluation episodes of a split (see the module docstring)."""
     from stages.sim.objects import N_INSTANCES
 
     if per_object < 1:
         raise ConfigError(f"episodes per object must be >= 1, got {per_object}")
-    chosen = list(instances) if instances is not None else list(range(N_INSTANCES[split]))
+    chosen = list(range(N_INSTANCES[split]))
     grasp_based = init_mode != "fixed"
     episodes: list[Episode] = []
     if inits is None:
@@ -133,11 +133,6 @@ def run_episode(env: Any, policy: Any, episode: Episode, frame: Any = None) -> d
             "grasped": float(grasped), "sim_unstable": float(info["sim_unstable"])}
 
 
-def _unplanned() -> dict[str, float]:
-    return {"success": 0.0, "progress": 0.0, "max_progress": 0.0, "return": 0.0, "length": 0.0,
-            "grasped": 0.0, "sim_unstable": 0.0}
-
-
 def _run_chunk(job: tuple[PolicySpec, list[tuple[int, Episode]]]) -> list[tuple[int, dict[str, float]]]:
     import torch
 
@@ -146,7 +141,7 @@ def _run_chunk(job: tuple[PolicySpec, list[tuple[int, Episode]]]) -> list[tuple[
     torch.set_num_threads(1)
     try:
         env, policy = _env_and_policy(spec)
-        return [(k, run_episode(env, policy, ep) if ep.planned else _unplanned()) for k, ep in chunk]
+        return [(k, run_episode(env, policy, ep) if ep.planned else dict.fromkeys(RESULT_KEYS, 0.0)) for k, ep in chunk]
     finally:
         torch.set_num_threads(threads)
 

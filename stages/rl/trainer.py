@@ -73,35 +73,31 @@ def build_ppo(venv: Any, s: RLSettings, backbone: Path | None, seed: int,
     )
 
 
-class _RunCallback:
-    """Builds SB3's callback lazily (its import is heavy)."""
+def _run_callback(trainer: Trainer) -> Any:
+    """SB3's callback for ``trainer`` (built here: SB3's import is heavy)."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
 
-    @staticmethod
-    def make(trainer: Trainer) -> Any:
-        import torch
-        from stable_baselines3.common.callbacks import BaseCallback
+    class RunCallback(BaseCallback):
+        def _on_training_start(self) -> None:
+            torch.set_num_threads(trainer.spec.settings.rollout_threads)
 
-        class RunCallback(BaseCallback):
-            def _on_training_start(self) -> None:
-                torch.set_num_threads(trainer.spec.settings.rollout_threads)
+        def _on_rollout_start(self) -> None:
+            torch.set_num_threads(1)
+            trainer.at_rollout_start(self.model)
+            torch.set_num_threads(trainer.spec.settings.rollout_threads)
 
-            def _on_rollout_start(self) -> None:
-                torch.set_num_threads(1)
-                trainer.at_rollout_start(self.model)
-                torch.set_num_threads(trainer.spec.settings.rollout_threads)
+        def _on_rollout_end(self) -> None:
+            torch.set_num_threads(trainer.spec.settings.update_threads)
 
-            def _on_rollout_end(self) -> None:
-                torch.set_num_threads(trainer.spec.settings.update_threads)
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", ()):
+                if info.get("episode") is not None:
+                    trainer.train_episodes.append((float(info.get("success_ever", 0.0)),
+                                                   float(info.get("progress", 0.0))))
+            return not trainer.stop
 
-            def _on_step(self) -> bool:
-                for info in self.locals.get("infos", ()):
-                    ep = info.get("episode")
-                    if ep is not None:
-                        trainer.train_episodes.append((float(info.get("success_ever", 0.0)),
-                                                       float(info.get("progress", 0.0))))
-                return not trainer.stop
-
-        return RunCallback()
+    return RunCallback()
 
 
 class Trainer:
@@ -139,26 +135,31 @@ class Trainer:
         log.info("resuming %s at %d steps", self.out, state.steps)
         return state
 
+    def _identity(self) -> dict[str, Any]:
+        """What a run is: written into its meta, and what a resumed session must match."""
+        spec = self.spec
+        return {"task": spec.task, "init_mode": spec.init_mode, "seed": spec.seed,
+                "settings": spec.settings.to_dict(),
+                "eval": {"split": spec.eval_split, "episodes_per_object": spec.eval_per_object,
+                         "episodes": len(self.episodes), "every": spec.eval_every}}
+
     def _check_resumable(self, state: RunState) -> None:
         """Refuse to continue a run with other settings than it was trained with."""
         from stages.core.errors import ConfigError
 
-        spec, m = self.spec, state.meta
-        now = {"task": spec.task, "init_mode": spec.init_mode, "seed": spec.seed,
-               "eval split": spec.eval_split, "eval episodes per object": spec.eval_per_object,
-               "eval every": spec.eval_every}
-        was = {"task": m.get("task"), "init_mode": m.get("init_mode"), "seed": m.get("seed"),
-               "eval split": m.get("eval", {}).get("split"),
-               "eval episodes per object": m.get("eval", {}).get("episodes_per_object"),
-               "eval every": m.get("eval", {}).get("every")}
         free = {"update_threads", "rollout_threads"}  # may change between sessions
-        stored = {k: v for k, v in m.get("settings", {}).items() if k not in free}
-        current = {k: v for k, v in spec.settings.to_dict().items() if k not in free}
+        now = self._identity()
+        was = {k: state.meta.get(k) for k in now}
+        for group in ("settings", "eval"):  # compare these field by field
+            for k, v in now.pop(group).items():
+                if k not in free:
+                    now[f"{group}.{k}"] = v
+                    was[f"{group}.{k}"] = (was[group] or {}).get(k)
+            was.pop(group)
         differ = [k for k in now if now[k] != was[k]]
-        differ += [k for k in current if stored.get(k) != current[k]]
         if differ:
             raise ConfigError(f"--resume: {self.out} was trained with other {', '.join(differ)} "
-                              f"({', '.join(f'{k}={was.get(k, stored.get(k))!r}' for k in differ)}); "
+                              f"({', '.join(f'{k}={was[k]!r}' for k in differ)}); "
                               "pass the run's own options, or start a new run")
 
     def session_s(self) -> float:
@@ -211,7 +212,7 @@ class Trainer:
             if remaining <= 0 and self.state.meta.get("complete"):
                 return read_run(self.out)[1] if self.out.exists() else read_run(self.ckpt)[1]
             if remaining > 0:
-                model.learn(remaining, callback=_RunCallback.make(self),
+                model.learn(remaining, callback=_run_callback(self),
                             reset_num_timesteps=self.state.meta == {},
                             progress_bar=spec.progress_bar and sys.stderr.isatty(),
                             tb_log_name=f"{spec.task}-{spec.init_mode}-{spec.seed}")
@@ -302,11 +303,8 @@ class Trainer:
         self.state.optimizer = opt_arrays
         rms = getattr(self.venv, "ret_rms", None)
         self.state.meta = {
-            "task": spec.task, "init_mode": spec.init_mode, "seed": spec.seed,
+            **self._identity(),
             "steps": int(model.num_timesteps), "target_steps": spec.steps, "complete": complete,
-            "settings": spec.settings.to_dict(),
-            "eval": {"split": spec.eval_split, "episodes_per_object": spec.eval_per_object,
-                     "episodes": len(self.episodes), "every": spec.eval_every},
             "optimizer": opt_scalars,
             "return_rms": None if rms is None else {"mean": float(rms.mean), "var": float(rms.var),
                                                    "count": float(rms.count)},

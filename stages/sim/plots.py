@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
+from stages.core.files import write_file_atomically
 from stages.sim.layout import PointLabel
 
 LABEL_COLOURS = {
@@ -73,9 +74,7 @@ def draw_scene(scene, out: Path) -> Path:
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), frameon=False)
     fig.suptitle(f"{scene.task} {scene.split} #{scene.instance}, placement seed {scene.seed}")
     fig.tight_layout(rect=(0, 0.06, 1, 0.95))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.partial.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    try:
+        return write_file_atomically(out, fig.savefig)
+    finally:
+        plt.close(fig)

@@ -147,6 +147,9 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         self._dt = self.world.physics.time_step_s * self.world.physics.substeps
         robot = self.world.robot
         self._hand_lower, self._hand_upper = robot.lower[ARM_DOF:], robot.upper[ARM_DOF:]
+        # Each tip frame's parent: the distal link that carries the fingertip's capsule.
+        self._distal_links = [p.getJointInfo(robot.body_id, tip, physicsClientId=self.world.client)[16]
+                              for tip in robot.tip_links.tolist()]
 
         n_points = cfg.cloud_points + (IMAGINED_POINTS if cfg.imagined_points else 0)
         self.observation_space = spaces.Dict({
@@ -250,9 +253,6 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         the fingertip's collision capsule."""
         world = self.world
         robot = world.robot
-        if getattr(self, "_distal_links", None) is None:
-            self._distal_links = [p.getJointInfo(robot.body_id, tip, physicsClientId=world.client)[16]
-                                  for tip in robot.tip_links.tolist()]
         links = self._distal_links + ([world.palm_link] if palm else [])
         out = np.full(len(links), FINGER_SURFACE_MAX_M)
         for i, tip in enumerate(links):
