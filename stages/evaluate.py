@@ -75,7 +75,8 @@ def run(cfg: EvaluateConfig) -> Path:
     task, mode = m["task"], m["init_mode"]
     settings = RLSettings.from_dict(m["settings"])
     inits = cfg.test_inits
-    if inits is None and cfg.split == "test" and cfg.workspace == m["settings"]["workspace"]:
+    # A run's own --test-inits were planned for its curve: test objects, normal workspace.
+    if inits is None and cfg.split == "test" and cfg.workspace == "normal":
         inits = run_test_inits(run_art)
     if mode != "fixed" and inits is None:
         raise ConfigError(f"{cfg.run} starts from planned grasps; pass --test-inits INITS.zarr of "
