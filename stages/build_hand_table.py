@@ -24,7 +24,7 @@ from typing import Annotated
 
 import typer
 
-from stages.core.errors import ConfigError, OutputExistsError
+from stages.core.errors import ConfigError, OutputExistsError, check_finite_fields
 from stages.grasping.hand_map import DEFAULT_TABLE_PATH, FIT_TOLERANCE_M, HandType
 
 
@@ -37,6 +37,7 @@ class BuildHandTableConfig:
     overwrite: bool = False  # replace an existing table
 
     def __post_init__(self) -> None:
+        check_finite_fields(self)
         if self.bins < 1:
             raise ConfigError(f"--bins must be at least 1, got {self.bins}")
         if not 0.0 < self.max_width_m <= 0.2:

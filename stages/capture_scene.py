@@ -44,7 +44,12 @@ from typing import Annotated
 
 import typer
 
-from stages.core.errors import ConfigError, InputNotFoundError, OutputExistsError
+from stages.core.errors import (
+    ConfigError,
+    InputNotFoundError,
+    OutputExistsError,
+    check_finite_fields,
+)
 from stages.sim.layout import TASKS, check_task
 from stages.sim.objects import N_INSTANCES, check_instances
 
@@ -71,6 +76,7 @@ class CaptureSceneConfig:
     stride: int = 0  # pixel decimation of --depth; 0: the smallest within 320x240
 
     def __post_init__(self) -> None:
+        check_finite_fields(self)
         check_task(self.task)
         if self.depth is None:
             self._check_sim()

@@ -24,7 +24,13 @@ from typing import Annotated
 
 import typer
 
-from stages.core.errors import ConfigError, InputNotFoundError, OutputExistsError, check_range
+from stages.core.errors import (
+    ConfigError,
+    InputNotFoundError,
+    OutputExistsError,
+    check_finite_fields,
+    check_range,
+)
 
 
 @dataclass
@@ -40,6 +46,7 @@ class EvaluateConfig:
     overwrite: bool = False
 
     def __post_init__(self) -> None:
+        check_finite_fields(self)
         from stages.sim.objects import check_split
         from stages.sim.tasks.config import WORKSPACES, check_choice
 

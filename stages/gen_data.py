@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from stages.core.errors import ConfigError, OutputExistsError
+from stages.core.errors import ConfigError, OutputExistsError, check_finite_fields
 from stages.sim.layout import TASKS
 
 if TYPE_CHECKING:
@@ -53,6 +53,7 @@ class GenDataConfig:
     overwrite: bool = False  # replace an existing output
 
     def __post_init__(self) -> None:
+        check_finite_fields(self)
         if self.merge:
             if self.task is not None or self.shard is not None:
                 raise ConfigError("--merge takes the shard artifacts and --out only; leave out "

@@ -3,10 +3,11 @@
 Example:
 
     dex inspect data/faucet/objects.zarr
-    dex inspect data/faucet/objects.zarr --verify     # recompute the content hash
+    dex inspect data/faucet/objects.zarr --verify     # recompute the content hash too
     dex inspect data/faucet/objects.zarr --json       # the header as JSON
 
-Reads any dex artifact; writes nothing.
+Reads any dex artifact, every chunk of it (each chunk's checksum is checked: a damaged one is
+the one-line "damaged artifact" error, exit 7); writes nothing.
 """
 
 from __future__ import annotations
@@ -70,6 +71,8 @@ def run(cfg: InspectConfig, console: Console | None = None) -> dict[str, Any]:
     art = read_artifact(cfg.artifact)
     if cfg.verify:
         art.verify()
+    else:
+        art.check_chunks()
     info = describe(art)
     if cfg.as_json:
         console.print_json(json.dumps(info))

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Annotated
 import numpy as np
 import typer
 
-from stages.core.errors import ConfigError, OutputExistsError
+from stages.core.errors import ConfigError, OutputExistsError, check_finite_fields
 from stages.grasping.hand_map import DEFAULT_TABLE_PATH
 
 if TYPE_CHECKING:
@@ -55,6 +55,7 @@ class MapGraspsConfig:
     overwrite: bool = False  # replace an existing artifact
 
     def __post_init__(self) -> None:
+        check_finite_fields(self)
         for name in ("margin_m", "voxel_m", "width_clearance_m", "pregrasp_opening_m",
                      "pregrasp_backoff_m", "table_clearance_m"):
             if getattr(self, name) < 0:
@@ -151,8 +152,8 @@ def run(cfg: MapGraspsConfig) -> Path:
             "hand_types": [t.name.lower() for t in HandType],
             "reject_reasons": {int(r): r.name.lower() for r in RejectReason},
             "table_top_z_m": table_z,
-            "seconds_per_scene": seconds.tolist(),
         })
+        w.provenance["seconds_per_scene"] = seconds.tolist()
 
     real = reject_reason[reject_reason >= 0]
     tally = np.bincount(real, minlength=len(RejectReason))

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from stages.core.errors import OutputExistsError
+from stages.core.errors import OutputExistsError, check_finite_fields
 
 if TYPE_CHECKING:
     from stages.nets.training import TrainSettings
@@ -51,6 +51,7 @@ class PretrainConfig:
     overwrite: bool = False  # replace an existing model
 
     def __post_init__(self) -> None:
+        check_finite_fields(self)
         if self.out.exists() and not self.overwrite:
             raise OutputExistsError(f"{self.out} exists; pass --overwrite to replace it")
         self.settings()  # checks the numbers
@@ -73,7 +74,7 @@ def run(cfg: PretrainConfig) -> Path:
     art, _ = train_on_datasets("pretrain", cfg.data, cfg.val, cfg.out, cfg.arch, cfg.settings(),
                                stage="pretrain", config=cfg, overwrite=cfg.overwrite,
                                resume=cfg.resume)
-    m, t = art.meta["metrics"], art.meta["training"]
+    m, t = art.meta["metrics"], {**art.meta["training"], **art.header["provenance"]}
     per_class = ", ".join(f"{c} {v:.3f}" if v is not None else f"{c} n/a"
                           for c, v in m["val_iou"].items())
     typer.echo(

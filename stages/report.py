@@ -26,7 +26,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from stages.core.errors import ConfigError, InputNotFoundError
+from stages.core.errors import ConfigError, InputNotFoundError, check_finite_fields
 from stages.core.files import write_file_atomically
 
 # The paper's reported numbers (success %, test objects; dexart-benchmark.md), for the table.
@@ -52,6 +52,7 @@ class ReportConfig:
     overwrite: bool = False
 
     def __post_init__(self) -> None:
+        check_finite_fields(self)
         from stages.core.errors import OutputExistsError
 
         if (self.out / "report.md").exists() and not self.overwrite:

@@ -25,7 +25,7 @@ import typer
 from numpy.typing import NDArray
 
 from stages.core.artifacts import read_artifact
-from stages.core.errors import ConfigError, OutputExistsError
+from stages.core.errors import ConfigError, OutputExistsError, check_finite_fields
 from stages.core.files import write_file_atomically
 from stages.grasping.grasp_array import GraspSet, ParallelJawGripper, read_grasps
 from stages.sim.layout import PointLabel
@@ -47,6 +47,7 @@ class ShowGraspsConfig:
     overwrite: bool = False  # replace an existing PNG
 
     def __post_init__(self) -> None:
+        check_finite_fields(self)
         if self.out.suffix.lower() != ".png":
             raise ConfigError(f"--out {self.out} must end in .png")
         if self.max_drawn < 0:

@@ -33,7 +33,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from stages.core.errors import ConfigError, OutputExistsError
+from stages.core.errors import ConfigError, OutputExistsError, check_finite_fields
 
 
 @dataclass
@@ -51,6 +51,7 @@ class SolveIKConfig:
     overwrite: bool = False  # replace an existing artifact
 
     def __post_init__(self) -> None:
+        check_finite_fields(self)
         for name in ("batch", "rounds", "seeds_per_round"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
@@ -116,8 +117,8 @@ def run(cfg: SolveIKConfig) -> Path:
             "palm_frame": "palm_center",
             "candidates_tried": tried.tolist(),
             "arm_collisions": arm_collisions.tolist(),
-            "seconds_per_scene": seconds.tolist(),
         })
+        w.provenance["seconds_per_scene"] = seconds.tolist()
     errors = (f"; grasp error max {1000 * np.nanmax(position_error):.3f} mm, "
               f"{np.degrees(np.nanmax(rotation_error)):.3f} deg" if success.any() else "")
     typer.echo(

@@ -33,7 +33,13 @@ from typing import Annotated
 
 import typer
 
-from stages.core.errors import ConfigError, InputNotFoundError, OutputExistsError, check_range
+from stages.core.errors import (
+    ConfigError,
+    InputNotFoundError,
+    OutputExistsError,
+    check_finite_fields,
+    check_range,
+)
 from stages.rl.config import RLSettings, check_init_mode
 from stages.sim.layout import TASKS
 
@@ -60,6 +66,7 @@ class TrainConfig:
     settings: RLSettings = field(default_factory=RLSettings)
 
     def __post_init__(self) -> None:
+        check_finite_fields(self)
         from stages.sim.layout import check_task
 
         check_task(self.task)
@@ -185,6 +192,7 @@ def cli(
     hand_action_scale: Annotated[float, typer.Option(help="Relative hand action's reach (of the half-range).")] = RLSettings.hand_action_scale,
     grasp_start: Annotated[str, typer.Option(help="Grasp start: execute (close on the part) or teleport.")] = RLSettings.grasp_start,
     finger_target: Annotated[str, typer.Option(help="r_finger's target: goal_point or part_surface.")] = RLSettings.finger_target,
+    grasp_bonus: Annotated[float, typer.Option(help="Reward per step while 'grasped' holds (0: the paper's).")] = RLSettings.grasp_bonus,
     horizon: Annotated[int, typer.Option(help="Env steps per episode.")] = RLSettings.horizon,
     solver_iterations: Annotated[int, typer.Option(help="pybullet solver iterations.")] = RLSettings.solver_iterations,
     workspace: Annotated[str, typer.Option(help="Placement area: normal or big (16x).")] = RLSettings.workspace,
@@ -198,7 +206,7 @@ def cli(
         norm_reward=norm_reward, update_threads=update_threads,
         rollout_threads=rollout_threads, gather_max=gather_max, pick_bf16=pick_bf16,
         hand_action=hand_action, hand_action_scale=hand_action_scale, grasp_start=grasp_start,
-        finger_target=finger_target, horizon=horizon, solver_iterations=solver_iterations,
+        finger_target=finger_target, grasp_bonus=grasp_bonus, horizon=horizon, solver_iterations=solver_iterations,
         workspace=workspace)
     run(TrainConfig(task=task, out=out, init=init, inits=inits, test_inits=test_inits,
                     backbone=backbone, steps=steps, seed=seed, eval_every=eval_every,

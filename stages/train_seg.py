@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from stages.core.errors import OutputExistsError
+from stages.core.errors import OutputExistsError, check_finite_fields
 
 if TYPE_CHECKING:
     from stages.nets.training import TrainSettings
@@ -49,6 +49,7 @@ class TrainSegConfig:
     overwrite: bool = False  # replace an existing model
 
     def __post_init__(self) -> None:
+        check_finite_fields(self)
         if self.out.exists() and not self.overwrite:
             raise OutputExistsError(f"{self.out} exists; pass --overwrite to replace it")
         self.settings()  # checks the numbers
@@ -70,7 +71,7 @@ def run(cfg: TrainSegConfig) -> Path:
     art, result = train_on_datasets("seg", cfg.data, cfg.val, cfg.out, cfg.arch, cfg.settings(),
                                     stage="train-seg", config=cfg, overwrite=cfg.overwrite,
                                     resume=cfg.resume)
-    m, t = art.meta["metrics"], art.meta["training"]
+    m, t = art.meta["metrics"], {**art.meta["training"], **art.header["provenance"]}
     typer.echo(
         f"wrote {cfg.out}: {art.meta['task']} PointNet1, functional-part IoU "
         f"{m['val_iou']['functional_part']:.4f} (non-functional {m['val_iou']['non_functional']:.4f}) "

@@ -11,8 +11,15 @@ Writing is atomic: an :class:`ArtifactWriter` builds the group under a hidden te
 no artifact at the final path and any previous one intact. An existing output is refused unless
 ``overwrite=True``.
 
+Replacing an existing artifact is two renames (the old one aside, the new one in); a crash
+between them leaves the old artifact under ``.NAME.old-XXXX``, and the next write or read of
+``NAME`` puts it back (:func:`recover`). Unfinished ``.partial-`` writes of processes that are
+gone are deleted then too.
+
 Reading (:func:`read_artifact`) checks that the path is a dex artifact of the expected schema and
-version, that the schema's required arrays are there, and that no chunk file is missing.
+version, that the schema's required arrays are there, and that no chunk file is missing. Every
+chunk carries a checksum (zstd's frame checksum); a chunk whose bytes were damaged raises the
+one-line `CorruptArtifactError` ("damaged artifact") when read, not a decoder's traceback.
 
 The content hash covers the schema, its version, ``meta`` and every array (name, dtype, shape,
 axis names, values), and nothing of the provenance (time, paths, config, git commit), so the same
@@ -54,6 +61,7 @@ log = logging.getLogger(__name__)
 HEADER_KEY = "dex"
 META_KEY = "meta"
 PARTIAL_MARK = ".partial-"
+OLD_MARK = ".old-"
 
 
 @dataclass(frozen=True)
@@ -187,12 +195,15 @@ class ArtifactWriter:
         self._tmp: Path | None = None
         self._group: zarr.Group | None = None
         self.content_hash: str | None = None
+        recover(self.path)
         if self.path.exists() and not overwrite:
             raise OutputExistsError(f"{self.path} exists; pass --overwrite to replace it")
 
     def __enter__(self) -> ArtifactWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = self.path.parent / f".{self.path.name}{PARTIAL_MARK}{uuid.uuid4().hex[:8]}"
+        # The writer's pid in the name: `recover` deletes partials only of processes that are gone.
+        self._tmp = (self.path.parent
+                     / f".{self.path.name}{PARTIAL_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}")
         self._group = zarr.open_group(str(self._tmp), mode="w-", zarr_format=3)
         return self
 
@@ -279,7 +290,7 @@ def _atomic_replace(tmp: Path, final: Path) -> None:
     if not final.exists():
         os.replace(tmp, final)  # raises if another writer created `final` meanwhile as a dir
         return
-    old = final.parent / f".{final.name}.old-{uuid.uuid4().hex[:8]}"
+    old = final.parent / f".{final.name}{OLD_MARK}{uuid.uuid4().hex[:8]}"
     os.replace(final, old)
     try:
         os.replace(tmp, final)
@@ -290,6 +301,80 @@ def _atomic_replace(tmp: Path, final: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
     else:
         old.unlink(missing_ok=True)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def recover(final: str | os.PathLike[str]) -> None:
+    """Undo what a crash during a write of ``final`` left behind.
+
+    An old artifact moved aside (``.NAME.old-*``) goes back to ``final`` if nothing is there, and
+    is deleted if the new one landed; ``.NAME.partial-PID-*`` of a process no longer running is
+    deleted.
+    """
+    final = Path(final)
+    parent = final.parent
+    if not parent.is_dir():
+        return
+    olds = sorted(parent.glob(f".{final.name}{OLD_MARK}*"), key=lambda q: q.stat().st_mtime)
+    if olds and not final.exists():
+        newest = olds.pop()
+        os.replace(newest, final)
+        log.warning("restored %s from %s, left by an interrupted write", final, newest.name)
+    for old in olds + [q for q in parent.glob(f".{final.name}{OLD_MARK}*") if final.exists()]:
+        shutil.rmtree(old, ignore_errors=True) if old.is_dir() else old.unlink(missing_ok=True)
+    for partial in parent.glob(f".{final.name}{PARTIAL_MARK}*"):
+        pid = partial.name.rsplit(PARTIAL_MARK, 1)[1].split("-", 1)[0]
+        if pid.isdigit() and not _pid_alive(int(pid)):
+            shutil.rmtree(partial, ignore_errors=True)
+
+
+def _is_damaged_chunk(e: BaseException) -> bool:
+    """A chunk decoder's error on bytes that fail their checksum or do not decode."""
+    text = str(e).lower()
+    return isinstance(e, (RuntimeError, ValueError)) and any(
+        w in text for w in ("decompression", "checksum", "corrupt", "unknown frame descriptor"))
+
+
+def damaged(path: Path, name: str, stage: str, e: BaseException) -> CorruptArtifactError:
+    return CorruptArtifactError(
+        f"damaged artifact {path}: a chunk of array {name!r} fails its checksum ({e}); "
+        f"re-create it with `dex {stage or '<stage>'}`")
+
+
+class CheckedArray:
+    """A stored array whose reads turn a damaged chunk into a one-line `CorruptArtifactError`.
+
+    Everything else (shape, dtype, metadata, ...) is the zarr array's."""
+
+    def __init__(self, array: zarr.Array, path: Path, name: str, stage: str = "") -> None:
+        self._array, self._path, self._name, self._stage = array, path, name, stage
+
+    def __getitem__(self, key: Any) -> Any:
+        try:
+            return self._array[key]
+        except (RuntimeError, ValueError) as e:
+            if _is_damaged_chunk(e):
+                raise damaged(self._path, self._name, self._stage, e) from None
+            raise
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._array, name)
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        out = self[...]
+        return np.asarray(out, dtype=dtype)
+
+    def __len__(self) -> int:
+        return len(self._array)
 
 
 class Artifact:
@@ -309,25 +394,36 @@ class Artifact:
     def schema_version(self) -> int:
         return int(self.header["schema_version"])
 
-    def __getitem__(self, name: str) -> zarr.Array:
-        return self.group[name]
+    def __getitem__(self, name: str) -> CheckedArray:
+        return CheckedArray(self.group[name], self.path, name, self.header.get("stage", ""))
 
     def __contains__(self, name: str) -> bool:
         return name in self.array_names()
 
     def load(self, name: str) -> np.ndarray:
         """Read array ``name`` fully into memory."""
-        return np.asarray(self.group[name][...])
+        return np.asarray(self[name][...])
 
     def array_names(self) -> list[str]:
         return [p for p, _ in _walk_arrays(self.group)]
 
-    def arrays(self) -> list[tuple[str, zarr.Array]]:
-        return list(_walk_arrays(self.group))
+    def arrays(self) -> list[tuple[str, CheckedArray]]:
+        stage = self.header.get("stage", "")
+        return [(name, CheckedArray(a, self.path, name, stage)) for name, a in _walk_arrays(self.group)]
 
     def compute_content_hash(self) -> str:
         """Hash the stored content now (the header records the hash at write time)."""
+        self.check_chunks()  # a damaged chunk: the one-line error naming its array
         return hash_group(self.group, self.schema, self.schema_version, self.meta)
+
+    def check_chunks(self) -> None:
+        """Decode every chunk, so a damaged one (checksum) raises `CorruptArtifactError`."""
+        for _, arr in self.arrays():
+            if arr.size == 0:
+                continue
+            step = max(1, arr.chunks[0]) if arr.ndim else 1
+            for start in range(0, arr.shape[0] if arr.ndim else 1, step):
+                arr[start:start + step] if arr.ndim else arr[()]
 
     def verify(self) -> None:
         """Recompute the content hash and compare it with the header's."""
@@ -343,6 +439,8 @@ class Artifact:
 def open_artifact_group(path: str | os.PathLike[str]) -> zarr.Group:
     """Open ``path`` as a Zarr group with a dex header, or raise a one-line error."""
     p = Path(path)
+    if PARTIAL_MARK not in p.name:
+        recover(p)
     if not p.exists():
         raise InputNotFoundError(f"{p} does not exist; check the path or create it first")
     if p.is_file():

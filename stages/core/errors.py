@@ -109,3 +109,22 @@ def check_range(name: str, value: float, low: float | None = None, high: float |
     if high is not None and (x >= high if high_open else x > high):
         raise ConfigError(f"{name} must be {'<' if high_open else '<='} {high}, got {value!r}")
     return x
+
+
+def check_finite_fields(config: object) -> None:
+    """Raise ConfigError if any float field of the dataclass ``config`` (or any float in a
+    list/tuple field) is NaN or infinite, naming it as the command-line option it comes from.
+
+    Every stage config calls this first in ``__post_init__``; the range of each value is then
+    checked where the stage defines its meaning (NaN passes ``x < 0``, so this comes first).
+    """
+    import dataclasses
+    import math
+
+    for f in dataclasses.fields(config):  # type: ignore[arg-type]
+        value = getattr(config, f.name)
+        values = value if isinstance(value, (list, tuple)) else [value]
+        for v in values:
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ConfigError(f"--{f.name.replace('_', '-')} must be a finite number, got "
+                                  f"{v}; pass a finite value")

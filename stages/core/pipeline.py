@@ -382,6 +382,7 @@ def run_pipeline(
 
 
 def _run_stage(stage: Stage, root: Path) -> None:
+    """Run one stage's command; its previous outputs come back unless it wrote every out."""
     backups: list[tuple[Path, Path]] = []
     for o in stage.outs:
         out = root / o
@@ -391,21 +392,31 @@ def _run_stage(stage: Stage, root: Path) -> None:
             backups.append((out, bak))
         else:
             out.parent.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.run(stage.cmd, shell=True, cwd=root, env=_stage_env())
-    if proc.returncode != 0:
+
+    def restore() -> None:
         for out, bak in backups:
             if out.is_dir():
                 shutil.rmtree(out)
             elif out.exists():
                 out.unlink()
             os.replace(bak, out)
+
+    try:
+        proc = subprocess.run(stage.cmd, shell=True, cwd=root, env=_stage_env())
+    except BaseException:  # interrupted (Ctrl-C): the previous outputs stay
+        restore()
+        raise
+    if proc.returncode != 0:
+        restore()
         raise StageFailedError(
             f"stage {stage.name} failed: `{stage.cmd}` exited with status {proc.returncode}"
         )
     not_written = [o for o in stage.outs if not (root / o).exists()]
+    if not_written:  # a stage that does not write its outs failed: the old ones come back
+        restore()
+        raise StageFailedError(
+            f"stage {stage.name}: `{stage.cmd}` exited 0 but did not write {not_written[0]}; "
+            "the previous outputs are kept"
+        )
     for _, bak in backups:
         shutil.rmtree(bak) if bak.is_dir() else bak.unlink()
-    if not_written:
-        raise StageFailedError(
-            f"stage {stage.name}: `{stage.cmd}` succeeded but did not write {not_written[0]}"
-        )

@@ -5,7 +5,6 @@ Layout::
     weights/<parameter name>   one array per state-dict entry (``backbone.net.0.weight`` ...)
     history/train_loss         (epoch,) mean training loss
     history/val_iou            (epoch, class) validation IoU per class
-    history/epoch_seconds      (epoch,)
     meta: kind ("seg" | "pretrain"), task, classes, arch (SegNetConfig), points_per_cloud,
           metrics (best epoch, per-class and mean IoU), training (epochs, seconds, threads, ...)
 
@@ -49,6 +48,7 @@ def write_model(
     metrics: dict[str, Any],
     training: dict[str, Any],
     stage: str,
+    provenance: dict[str, Any] | None = None,
     config: Any,
     inputs: Sequence[Artifact] = (),
     overwrite: bool = False,
@@ -57,13 +57,14 @@ def write_model(
     state = net.state_dict()
     with ArtifactWriter(out, schema=MODEL_SCHEMA, stage=stage, config=config, inputs=inputs,
                         overwrite=overwrite) as w:
+        # How long it took, on what: the unhashed header (the same weights, the same hash).
+        w.provenance.update(provenance or {})
+        w.provenance["epoch_seconds"] = [float(s) for s in history["epoch_seconds"]]
         for name, tensor in state.items():
             w.array(f"weights/{name}", tensor.detach().cpu().numpy(), dims=_param_dims(tensor))
         w.array("history/train_loss", np.asarray(history["train_loss"], dtype=np.float64), dims=("epoch",))
         w.array("history/val_iou", np.asarray(history["val_iou"], dtype=np.float64).reshape(-1, len(classes)),
                 dims=("epoch", "class"))
-        w.array("history/epoch_seconds", np.asarray(history["epoch_seconds"], dtype=np.float64),
-                dims=("epoch",))
         w.meta.update(
             kind=kind,
             task=task,

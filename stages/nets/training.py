@@ -395,22 +395,25 @@ def train_on_datasets(
         "monitor": MONITOR_OF_KIND[kind],
         "val_iou": {c: None if np.isnan(v) else round(float(v), 5) for c, v in zip(classes, iou, strict=True)},
         "mean_iou": round(mean_iou(iou), 5),
-        "val_data": {"path": str(val), "split": val_spec.split, "samples": len(val_set)},
+        "val_data": {"split": val_spec.split, "samples": len(val_set)},
     }
     epochs = result.epochs_run
     training = {
         "epochs_run": epochs,
         "stopped": result.stopped,
+        "train_samples": len(train),
+        "settings": asdict(settings),
+    }
+    provenance = {
+        "val_data": str(val),
         "seconds": round(result.seconds, 1),
         "seconds_per_epoch": round(result.seconds / max(epochs, 1), 2),
         "threads": result.threads,
-        "train_samples": len(train),
-        "settings": asdict(settings),
         "torch_version": torch.__version__,
     }
     art = write_model(out, net, kind=kind, task=train_spec.task, classes=classes,
                       points_per_cloud=points, history=result.history, metrics=metrics,
-                      training=training, stage=stage, config=config, inputs=[train_art, val_art],
+                      training=training, provenance=provenance, stage=stage, config=config, inputs=[train_art, val_art],
                       overwrite=overwrite)
     checkpoint.unlink(missing_ok=True)
     return art, result

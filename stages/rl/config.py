@@ -34,6 +34,9 @@ from typing import Any
 from stages.core.errors import ConfigError, check_range
 from stages.sim.tasks.config import INIT_MODES, EnvConfig, RewardConfig, check_choice
 
+# What a setting added later meant in runs stored before it (their behaviour then).
+_ABSENT: dict[str, Any] = {"grasp_bonus": 0.0}
+
 
 @dataclass(frozen=True)
 class RLSettings:
@@ -66,6 +69,8 @@ class RLSettings:
         finger_target: what r_finger measures each fingertip's distance to: "goal_point" (the
             part's red ball, as the paper) or "part_surface" (the closest point of the
             functional part).
+        grasp_bonus: reward per step while the task's "grasped" rule holds (ours; 0 is the
+            paper's reward).
         horizon: env steps per episode (DexArt 250).
         solver_iterations: pybullet solver iterations per physics step.
         workspace: placement area while training: "normal" or "big" (16x).
@@ -92,6 +97,7 @@ class RLSettings:
     hand_action_scale: float = 0.5
     grasp_start: str = "execute"
     finger_target: str = "part_surface"
+    grasp_bonus: float = 0.5
     horizon: int = 250
     solver_iterations: int = 50
     workspace: str = "normal"
@@ -129,12 +135,14 @@ class RLSettings:
         return {"hand_action": self.hand_action, "hand_action_scale": self.hand_action_scale,
                 "grasp_start": self.grasp_start, "horizon": self.horizon,
                 "solver_iterations": self.solver_iterations,
-                "reward": RewardConfig(finger_target=self.finger_target)}
+                "reward": RewardConfig(finger_target=self.finger_target,
+                                       grasp_bonus=self.grasp_bonus)}
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> RLSettings:
         known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in values.items() if k in known})
+        # A run stored before a setting existed trained as the setting's "absent" value.
+        return cls(**{**_ABSENT, **{k: v for k, v in values.items() if k in known}})
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -109,12 +109,14 @@ def test_killed_writer_leaves_previous_artifact_intact(make_test_artifact, tmp_p
     time.sleep(0.3)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    art = read_artifact(path)
-    assert art.header["content_hash"] == before == art.compute_content_hash()
     partial = [p for p in tmp_path.iterdir() if ".partial-" in p.name]
     assert partial, "the killed writer's temporary directory should be a hidden sibling"
     with pytest.raises(NotAnArtifactError, match="unfinished write"):
         read_artifact(partial[0])
+    art = read_artifact(path)
+    assert art.header["content_hash"] == before == art.compute_content_hash()
+    # the dead writer's partial is cleaned up by the next read of the path
+    assert [p.name for p in tmp_path.iterdir()] == ["a.zarr"]
 
 
 def test_killed_first_write_leaves_no_artifact(tmp_path):
@@ -182,3 +184,41 @@ def test_verify_detects_modified_values(make_test_artifact):
     g["points"][0, 0, 0] = 123.0
     with pytest.raises(CorruptArtifactError, match="content hash"):
         read_artifact(path).verify()
+
+
+def test_crash_between_the_two_renames_restores_the_old_artifact(make_test_artifact, tmp_path):
+    """A replace is `final -> .old-`, then `partial -> final`; a crash between the two left
+    nothing at the path. The next read (or write) of the path puts the old artifact back."""
+    path = make_test_artifact("a.zarr", seed=7)
+    before = read_artifact(path).header["content_hash"]
+    os.replace(path, tmp_path / ".a.zarr.old-deadbeef")  # the first rename, then the crash
+    assert not path.exists()
+    art = read_artifact(path)
+    assert art.header["content_hash"] == before == art.compute_content_hash()
+    assert [p.name for p in tmp_path.iterdir()] == ["a.zarr"]
+    # the same crash, then a new write of the path: the old artifact is what it replaces
+    os.replace(path, tmp_path / ".a.zarr.old-deadbeef")
+    with pytest.raises(OutputExistsError):
+        make_test_artifact("a.zarr", seed=8)
+    make_test_artifact("a.zarr", seed=8, overwrite=True)
+    assert read_artifact(path).header["content_hash"] != before
+    assert [p.name for p in tmp_path.iterdir()] == ["a.zarr"]
+
+
+def _flip_a_byte(path: Path, array: str) -> None:
+    chunk = next(p for p in sorted((path / array / "c").rglob("*")) if p.is_file())
+    data = bytearray(chunk.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    chunk.write_bytes(bytes(data))
+
+
+def test_a_damaged_chunk_is_a_one_line_error_on_read(make_test_artifact):
+    path = make_test_artifact(n=6, chunk=2)
+    _flip_a_byte(path, "points")
+    art = read_artifact(path)  # opening reads no chunk
+    for read in (lambda: art.load("points"), lambda: art["points"][0:2], art.check_chunks,
+                 art.verify):
+        with pytest.raises(CorruptArtifactError, match="damaged artifact") as e:
+            read()
+        assert "\n" not in str(e.value) and "checksum" in str(e.value)
+    np.testing.assert_array_equal(art.load("labels").shape, (6, 8))  # the other arrays still read

@@ -18,6 +18,8 @@ import sys, pathlib
 pathlib.Path("ran.log").open("a").write(sys.argv[1] + "\\n")
 if sys.argv[1] == "fail":
     sys.exit(3)
+if sys.argv[1] == "nothing":  # exits 0 and writes no output
+    sys.exit(0)
 pathlib.Path(out).parent.mkdir(parents=True, exist_ok=True)
 pathlib.Path(out).write_text("".join(pathlib.Path(i).read_text() for i in ins) + sys.argv[1])
 """
@@ -151,6 +153,18 @@ def test_failing_stage_stops_the_run_and_keeps_old_outputs(project):
         go(project)
     assert ran(project) == ["fail"]  # the run stopped at the first failure
     assert (project / "out/laptop/b.txt").read_text() == before
+
+
+def test_stage_that_exits_0_without_its_outs_failed_and_old_outputs_stay(project):
+    go(project)
+    ran(project)
+    before = (project / "out/laptop/b.txt").read_text()
+    text = (project / "pipeline.toml").read_text().replace("step.py b-${item}", "step.py nothing")
+    (project / "pipeline.toml").write_text(text)
+    with pytest.raises(StageFailedError, match=r"b@laptop: .* exited 0 but did not write out/laptop/b.txt"):
+        go(project)
+    assert (project / "out/laptop/b.txt").read_text() == before
+    assert not [p for p in (project / "out/laptop").iterdir() if p.name.startswith(".")]
 
 
 def test_missing_dependency(project):

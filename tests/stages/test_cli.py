@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import typer
 from typer.testing import CliRunner
 
 from stages.cli import app
@@ -119,3 +120,77 @@ def test_unknown_task_lists_valid_ones():
                    "unknown task 'fuacet'; expected one of laptop, faucet, bucket, toilet")
     one_line_error(invoke("show-scene", "--task", "fuacet", "--out", "x.png"), errors.UnknownNameError,
                    "expected one of laptop, faucet, bucket, toilet")
+
+
+def test_a_damaged_chunk_exits_7_with_one_line(make_scenes, tmp_path):
+    """A byte flipped in a chunk: `dex inspect` (with and without --verify) and a stage that
+    reads the artifact give the one-line "damaged artifact" error, exit 7, and write nothing."""
+    scenes = make_scenes("laptop")
+    chunk = next(p for p in sorted((scenes / "points" / "c").rglob("*")) if p.is_file())
+    data = bytearray(chunk.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    chunk.write_bytes(bytes(data))
+    for args in (("inspect", scenes), ("inspect", scenes, "--verify"),
+                 ("propose-grasps", scenes, "--out", tmp_path / "g.zarr", "--proposer", "antipodal")):
+        one_line_error(invoke(*args), errors.CorruptArtifactError, "damaged artifact", "points")
+    assert not (tmp_path / "g.zarr").exists()
+
+
+def test_plain_pytest_entry_point_imports_the_package():
+    """`.venv/bin/pytest` (not only `python -m pytest`) must import `stages`, not tests/stages."""
+    pytest_bin = Path(sys.executable).with_name("pytest")
+    if not pytest_bin.exists():
+        pytest.skip(f"no pytest script beside {sys.executable}")
+    root = Path(__file__).parents[2]
+    proc = subprocess.run([str(pytest_bin), "--collect-only", "-q", "tests/stages/test_cli.py"],
+                          cwd=root, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "test_every_stage_has_help_with_an_example" in proc.stdout
+
+
+def _numeric_options():
+    """(command name, command, option, python type) for every int or float option, from the
+    stage function's annotations."""
+    import inspect
+    import typing
+
+    group = typer.main.get_command(app)
+    for name, cmd in sorted(group.commands.items()):
+        fn = inspect.unwrap(cmd.callback)
+        hints = typing.get_type_hints(fn)
+        for param in cmd.params:
+            kind = hints.get(param.name)
+            if param.param_type_name == "option" and kind in (int, float):
+                yield name, cmd, param, kind
+
+
+def _required_args(cmd) -> list[str]:
+    import inspect
+    import typing
+
+    hints = typing.get_type_hints(inspect.unwrap(cmd.callback))
+    args: list[str] = []
+    for param in cmd.params:
+        if not param.required:
+            continue
+        value = "1" if hints.get(param.name) in (int, float) else "placeholder.zarr"
+        if param.param_type_name == "argument":
+            args += [value] * (param.nargs if param.nargs > 0 else 1)
+        else:
+            args += [param.opts[0], value]
+    return args
+
+
+def test_every_numeric_option_refuses_nan_and_inf_with_one_line():
+    """NaN and +-inf on every float option of every stage: exit 8, one line naming the option,
+    nothing read or written. Integer options cannot hold them: the parser refuses (exit 2)."""
+    options = list(_numeric_options())
+    floats = [(n, p.opts[0]) for n, _, p, kind in options if kind is float]
+    assert len(floats) >= 20, floats
+    for name, cmd, param, kind in options:
+        for bad in ("nan", "inf", "-inf"):
+            result = invoke(name, *_required_args(cmd), param.opts[0], bad)
+            if kind is float:
+                one_line_error(result, errors.ConfigError, param.opts[0], "finite")
+            else:
+                assert result.exit_code == 2 and "Traceback" not in result.output, (name, result.output)

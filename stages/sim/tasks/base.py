@@ -16,7 +16,7 @@ Physics 0.004 s, 5 substeps per action (50 Hz). The episode is truncated after `
 actions and never terminates early (as DexArt); success is reported, not ended on.
 
 ``info`` on every step: each reward term (``r_finger``, ``r_palm``, ``r_in``, ``progress_term``,
-``completion_bonus``, ``r_co``, ``palm_motion``, ``arm_qvel``, ``r_robot``, ``arm_collisions``,
+``grasp_bonus``, ``completion_bonus``, ``r_co``, ``palm_motion``, ``arm_qvel``, ``r_robot``, ``arm_collisions``,
 ``r_en``, ``r_re``, ``reward``), ``success`` (now), ``success_ever`` (at any step so far),
 ``progress``, ``grasped``, ``finger_groups``, ``palm_contact``, ``lift_m``, ``instance``,
 ``placement_seed`` and ``sim_unstable``; ``point_labels`` with ``info_labels=True``.
@@ -69,7 +69,7 @@ from stages.sim.world import (
 logger = logging.getLogger(__name__)
 
 REWARD_TERMS: tuple[str, ...] = (
-    "r_finger", "r_palm", "r_in", "progress_term", "completion_bonus", "r_co",
+    "r_finger", "r_palm", "r_in", "progress_term", "grasp_bonus", "completion_bonus", "r_co",
     "palm_motion", "arm_qvel", "r_robot", "r_en", "r_re", "reward",
 )
 STATE_DIM = 32
@@ -369,7 +369,8 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         progress_term = self.task_progress(status)
         completion_bonus = (rc.completion_delta * (self.cfg.horizon - self.t)
                             if status["success"] else 0.0)
-        r_co = progress_term + completion_bonus
+        grasp_bonus = rc.grasp_bonus if status["grasped"] else 0.0
+        r_co = progress_term + grasp_bonus + completion_bonus
 
         motion = np.concatenate([hand.palm_pos - prev.hand.palm_pos,
                                  _rotation_vector(hand.palm_rot @ prev.hand.palm_rot.T)])
@@ -381,7 +382,8 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         reward = rc.alpha * r_in + rc.beta * r_co + rc.eta * r_re
         return {
             "r_finger": r_finger, "r_palm": r_palm, "r_in": r_in,
-            "progress_term": progress_term, "completion_bonus": completion_bonus, "r_co": r_co,
+            "progress_term": progress_term, "grasp_bonus": grasp_bonus,
+            "completion_bonus": completion_bonus, "r_co": r_co,
             "palm_motion": palm_motion, "arm_qvel": arm_qvel_norm, "r_robot": r_robot,
             "r_en": r_en, "r_re": r_re, "reward": reward,
         }

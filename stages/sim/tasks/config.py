@@ -9,7 +9,7 @@ The reward is the paper's (§Method, Reinforcement Learning)::
     r_in  = r_finger + r_palm
     r_finger = sum over fingertips i of min(-|X_i - X_object|, lambda)
     r_palm   = -min(angle(Y_palm, Y_object), gamma)
-    r_co  = Progress(task) + delta * IsCompletion * (H_s - H_c)
+    r_co  = Progress(task) + delta * IsCompletion * (H_s - H_c)  [+ grasp_bonus * IsGrasped]
     r_re  = r_robot + r_en
     r_robot = -(|G_{t+1,palm} - G_{t,palm}| + q_vel)
     r_en    = -sum over arm links j of IsCollision(j, object)
@@ -31,6 +31,11 @@ How the text is read where it leaves room:
   point: the functional part's red ball where the part is now; the palm is ``palm_center``.
 * ``IsCompletion``: the task's success now; ``H_s`` the horizon, ``H_c`` the step just taken
   (1 to ``H_s``), so finishing early pays more.
+* ``grasp_bonus * IsGrasped`` (ours, 0 by default: the paper's reward has no such term): a
+  reward per step while the task's "grasped" rule holds (palm near the part, enough finger
+  groups and, for laptop and faucet, the palm on it). Success needs that rule; without the
+  term nothing but the rare success itself rewards the palm's contact, and trained laptop
+  policies opened the lid fully with two or three finger groups on it and the palm off.
 * ``Progress(task)``: the object's progress (0 at the start state, 1 done); for the bucket,
   whose success also needs the base lifted, the mean of the handle's progress and the lift's
   share of the required lift (capped at 1), so that lifting is rewarded before it succeeds.
@@ -74,6 +79,7 @@ class RewardConfig:
     finger_lambda: float = -0.03  # lambda: ceiling of each fingertip's -distance (m), <= 0
     palm_gamma: float = 1.0  # gamma: cap of the palm's rotation error (rad), > 0
     completion_delta: float = 0.01  # delta: the completion bonus per remaining step
+    grasp_bonus: float = 0.0  # per step while the task's "grasped" rule holds (ours), >= 0
     palm_motion_weight: float = 1.0  # weight of |G_{t+1} - G_t| in r_robot (the paper's 1)
     arm_qvel_weight: float = 1.0  # weight of q_vel in r_robot (the paper's 1)
     collision_weight: float = 1.0  # weight of each colliding arm link in r_en (the paper's 1)
@@ -90,6 +96,8 @@ class RewardConfig:
         if self.finger_lambda > 0:
             raise ConfigError(f"finger_lambda must be <= 0 (a ceiling on -distance), got "
                               f"{self.finger_lambda}")
+        if self.grasp_bonus < 0:
+            raise ConfigError(f"grasp_bonus must be >= 0, got {self.grasp_bonus}")
         if self.palm_gamma <= 0:
             raise ConfigError(f"palm_gamma must be > 0 (a cap in rad), got {self.palm_gamma}")
 

@@ -1,0 +1,73 @@
+"""The project's own pipeline.toml, every stage run twice: the same content hashes, and a stage
+rerun with unchanged output leaves everything downstream of it up to date.
+
+A tiny profile (one task, a few samples, one epoch, a 1000-step PPO run with short episodes) is
+appended to a copy of pipeline.toml, so the stages and commands are exactly the shipped ones.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from stages.core.pipeline import load_pipeline, read_lock, run_pipeline
+
+ROOT = Path(__file__).parents[2]
+
+TINY = """
+
+[profiles.tiny]
+tasks = ["laptop"]
+seg_train_n = 8
+seg_test_n = 4
+seg_epochs = 1
+pretrain_train_n = 8
+pretrain_test_n = 4
+pretrain_epochs = 1
+segment_flags = "--oracle-seg"
+inits_n = 4
+test_inits_n = 12
+workers = 1
+rl_tasks = ["laptop"]
+init_modes = ["grasp"]
+train_steps = 400
+train_flags = "--backbone out/${item.task}/backbone.zarr --n-envs 2 --n-steps 100 --batch-size 100 --n-epochs 2 --horizon 40 --eval-workers 1"
+eval_every = 400
+eval_episodes = 1
+eval_per_object = 1
+"""
+
+# Plain-file outputs that are not content: the report states each run's wall time.
+TIMED_OUTS = {"out/laptop/report"}
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("pipeline")
+    (root / "pipeline.toml").write_text((ROOT / "pipeline.toml").read_text() + TINY)
+    shutil.copytree(ROOT / "data" / "hand_table.zarr", root / "data" / "hand_table.zarr")
+    return root
+
+
+def go(root: Path, **kw):
+    return run_pipeline(load_pipeline(root / "pipeline.toml", "tiny"), echo=lambda _: None, **kw)
+
+
+def test_every_stage_twice_gives_the_same_content(project: Path) -> None:
+    first = go(project)
+    assert first.ran, "the tiny profile ran no stage"
+    outs_first = {o: h for entry in read_lock(project / "pipeline.lock").values()
+                  for o, h in entry["outs"].items()}
+    second = go(project, force=True)
+    assert sorted(second.ran) == sorted(first.ran)
+    outs_second = {o: h for entry in read_lock(project / "pipeline.lock").values()
+                   for o, h in entry["outs"].items()}
+    assert outs_first.keys() == outs_second.keys()
+    differ = sorted(o for o in outs_first if outs_first[o] != outs_second[o] and o not in TIMED_OUTS)
+    assert differ == [], f"outputs whose content changed between two identical runs: {differ}"
+    # Rerun one early stage whose output does not change: nothing downstream of it is stale.
+    again = go(project, only="capture-scene", force=True)
+    assert again.ran == ["capture-scene@laptop"]
+    assert go(project).ran == []
