@@ -139,14 +139,16 @@ def test_env_randomness_never_touches_the_global_generators():
 
 def test_reward_is_the_weighted_sum_of_the_reported_terms():
     rc = RewardConfig(alpha=0.7, beta=2.0, eta=0.3, finger_lambda=-0.05, palm_gamma=0.5,
-                      completion_delta=0.02)
+                      completion_delta=0.02, grasp_bonus=0.3)
     env = make("laptop", reward=rc)
     env.reset(seed=2)
     rng = np.random.default_rng(1)
     for _ in range(6):
         _, reward, *_, info = env.step(rng.uniform(-1, 1, 22).astype(np.float32))
         assert info["r_in"] == pytest.approx(info["r_finger"] + info["r_palm"])
-        assert info["r_co"] == pytest.approx(info["progress_term"] + info["completion_bonus"])
+        assert info["r_co"] == pytest.approx(info["progress_term"] + info["grasp_bonus"]
+                                             + info["completion_bonus"])
+        assert info["grasp_bonus"] == (0.3 if info["grasped"] else 0.0)
         assert info["r_re"] == pytest.approx(info["r_robot"] + info["r_en"])
         assert info["r_robot"] == pytest.approx(-(info["palm_motion"] + info["arm_qvel"]))
         assert info["r_en"] == pytest.approx(-info["arm_collisions"])

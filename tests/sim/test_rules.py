@@ -1,0 +1,154 @@
+"""Each task's success rule and the reward's interaction terms on constructed states.
+
+A real env is reset (so the world, the instance and the start frames are the task's own); then
+`_SimState`s read from it are edited (palm position, contacts, joint position, lift, fingertip
+and palm frames) and passed to the env's rule and reward, and the results checked against what
+dexart-benchmark.md's rule and the paper's formulas give by hand.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import gymnasium
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from stages.sim.tasks import ENV_IDS
+from stages.sim.tasks.config import TASK_RULES, RewardConfig
+from stages.sim.world import HandContacts
+
+ALL_GROUPS = frozenset({"ff", "mf", "rf", "th"})
+
+
+@pytest.fixture(scope="module", params=["laptop", "faucet", "toilet", "bucket"])
+def env(request):
+    e = gymnasium.make(ENV_IDS[request.param], split="test", instances=(0,)).unwrapped
+    e.reset(seed=0)
+    yield e
+    e.close()
+
+
+def _q_at(env, progress: float) -> float:
+    """The functional joint position at ``progress`` (between the start and the done position;
+    a "symmetric" progress, the bucket's, measures from the done position both ways)."""
+    inst = env.world.instance
+    return float(inst.start_q + progress * (inst.done_q - inst.start_q))
+
+
+def _state(env, *, palm_offset: float = 0.0, groups=ALL_GROUPS, palm: bool = True,
+           progress: float | None = None, turned: float | None = None, lift: float = 0.0):
+    """The env's current state with the palm ``palm_offset`` m from the goal point, these
+    contacts, the functional joint at ``progress`` (or turned by ``turned`` rad) and the object
+    base raised ``lift`` m."""
+    sim = env._read()
+    goal = sim.part.goal_point
+    hand = replace(sim.hand, palm_pos=goal + np.array([0.0, 0.0, palm_offset]))
+    part = sim.part
+    inst = env.world.instance
+    if progress is not None:
+        part = replace(part, q=_q_at(env, progress))
+    if turned is not None:
+        part = replace(part, q=float(inst.start_q + turned * np.sign(inst.done_q - inst.start_q)))
+    pos = sim.object_pos.copy()
+    pos[2] = env._object_z0 + lift
+    contacts = HandContacts(finger_groups=frozenset(groups), palm=palm, arm_links=0)
+    return replace(sim, hand=hand, part=part, contacts=contacts, object_pos=pos)
+
+
+def test_grasped_follows_the_rule_of_each_task(env):
+    rule = TASK_RULES[env.task].grasp
+    inside, outside = 0.5 * rule.palm_distance_m, 1.5 * rule.palm_distance_m
+    enough = frozenset(sorted(ALL_GROUPS)[: rule.min_finger_groups])
+    too_few = frozenset(sorted(ALL_GROUPS)[: rule.min_finger_groups - 1])
+    assert env._status(_state(env, palm_offset=inside, groups=enough, palm=True))["grasped"]
+    assert not env._status(_state(env, palm_offset=outside, groups=enough, palm=True))["grasped"]
+    assert not env._status(_state(env, palm_offset=inside, groups=too_few, palm=True))["grasped"]
+    # the palm's own contact counts only where the rule needs it (laptop, faucet)
+    no_palm = env._status(_state(env, palm_offset=inside, groups=enough, palm=False))["grasped"]
+    assert no_palm is (not rule.needs_palm)
+
+
+@pytest.mark.parametrize("task", ["laptop", "toilet"])
+def test_lid_success_needs_progress_over_095_and_the_grasp(task):
+    e = gymnasium.make(ENV_IDS[task], split="test", instances=(0,)).unwrapped
+    e.reset(seed=0)
+    try:
+        assert TASK_RULES[task].success_progress == 0.95
+        assert not e._status(_state(e, progress=0.94))["success"]
+        status = e._status(_state(e, progress=0.96))
+        assert status["success"] and status["progress"] == pytest.approx(0.96)
+        assert not e._status(_state(e, progress=0.96, groups={"th"}))["success"]  # not grasped
+        e._success_ever = False
+    finally:
+        e.close()
+
+
+def test_faucet_success_needs_15_rad_turned_and_the_grasp():
+    e = gymnasium.make(ENV_IDS["faucet"], split="test", instances=(0,)).unwrapped
+    e.reset(seed=0)
+    try:
+        assert not e._status(_state(e, turned=1.45))["success"]
+        assert e._status(_state(e, turned=1.55))["success"]
+        assert not e._status(_state(e, turned=1.55, palm=False))["success"]
+    finally:
+        e.close()
+
+
+def test_bucket_success_needs_progress_over_07_and_the_lift_but_no_contact():
+    e = gymnasium.make(ENV_IDS["bucket"], split="test", instances=(0,)).unwrapped
+    e.reset(seed=0)
+    try:
+        far = 10.0  # the hand far away, touching nothing: the bucket's rule needs no grasp
+        assert e._status(_state(e, progress=0.75, lift=0.26, palm_offset=far, groups=(),
+                                palm=False))["success"]
+        assert not e._status(_state(e, progress=0.65, lift=0.26))["success"]
+        assert not e._status(_state(e, progress=0.75, lift=0.24))["success"]
+        # its completion progress: half the handle's, half the lift's share of 0.25 m
+        status = e._status(_state(e, progress=0.6, lift=0.1))
+        assert e.task_progress(status) == pytest.approx(0.5 * 0.6 + 0.5 * 0.1 / 0.25)
+    finally:
+        e.close()
+
+
+def test_success_ever_latches():
+    e = gymnasium.make(ENV_IDS["laptop"], split="test", instances=(0,)).unwrapped
+    e.reset(seed=0)
+    try:
+        e._status(_state(e, progress=0.96))
+        later = e._status(_state(e, progress=0.5))
+        assert later["success_ever"] and not later["success"]
+    finally:
+        e.close()
+
+
+def test_r_finger_and_r_palm_against_hand_computed_values():
+    """goal_point: r_finger = sum_i min(-|X_i - X_object|, lambda); r_palm = -min(angle
+    between the palm's and the part's turns since the start, gamma); grasp_bonus while
+    grasped."""
+    rc = RewardConfig(finger_lambda=-0.03, palm_gamma=0.5, finger_target="goal_point",
+                      grasp_bonus=0.25)
+    e = gymnasium.make(ENV_IDS["laptop"], split="test", instances=(0,), reward=rc).unwrapped
+    e.reset(seed=0)
+    try:
+        prev = e._read()
+        goal = prev.part.goal_point
+        offsets = np.array([[0.01, 0, 0], [0, 0.1, 0], [0, 0, -0.2], [0.3, 0.4, 0]])  # 1, 10, 20, 50 cm
+        turn = Rotation.from_rotvec([0.0, 0.0, 0.2]).as_matrix()  # the palm turned 0.2 rad
+        hand = replace(prev.hand, tips=goal + offsets, palm_rot=turn @ e._palm_R0)
+        sim = replace(_state(e, progress=0.3), hand=hand)
+        status = e._status(sim)
+        terms = e._reward_terms(sim, prev, status)
+        assert terms["r_finger"] == pytest.approx(-0.03 - 0.1 - 0.2 - 0.5)
+        assert terms["r_palm"] == pytest.approx(-0.2)
+        assert terms["grasp_bonus"] == (0.25 if status["grasped"] else 0.0)
+        # the palm turned further than gamma: the penalty is capped
+        big = Rotation.from_rotvec([0.0, 0.0, 0.9]).as_matrix()
+        sim2 = replace(sim, hand=replace(hand, palm_rot=big @ e._palm_R0))
+        assert e._reward_terms(sim2, prev, e._status(sim2))["r_palm"] == pytest.approx(-0.5)
+        # not grasped (no contact): no bonus
+        sim3 = replace(sim, contacts=HandContacts(frozenset(), False, 0))
+        assert e._reward_terms(sim3, prev, e._status(sim3))["grasp_bonus"] == 0.0
+    finally:
+        e.close()
