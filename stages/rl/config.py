@@ -35,7 +35,7 @@ from stages.core.errors import ConfigError, check_range
 from stages.sim.tasks.config import INIT_MODES, EnvConfig, RewardConfig, check_choice
 
 # What a setting added later meant in runs stored before it (their behaviour then).
-_ABSENT: dict[str, Any] = {"grasp_bonus": 0.0}
+_ABSENT: dict[str, Any] = {"grasp_bonus": 0.0, "palm_weight": 1.0}
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,8 @@ class RLSettings:
             functional part).
         grasp_bonus: reward per step while the task's "grasped" rule holds (ours; 0 is the
             paper's reward).
+        palm_weight: weight of the palm's distance to the part in r_finger (part_surface, tasks
+            whose success needs the palm on the part; the fingertips' weight is 1).
         horizon: env steps per episode (DexArt 250).
         solver_iterations: pybullet solver iterations per physics step.
         workspace: placement area while training: "normal" or "big" (16x).
@@ -98,6 +100,7 @@ class RLSettings:
     grasp_start: str = "execute"
     finger_target: str = "part_surface"
     grasp_bonus: float = 0.5
+    palm_weight: float = 5.0
     horizon: int = 250
     solver_iterations: int = 50
     workspace: str = "normal"
@@ -136,7 +139,8 @@ class RLSettings:
                 "grasp_start": self.grasp_start, "horizon": self.horizon,
                 "solver_iterations": self.solver_iterations,
                 "reward": RewardConfig(finger_target=self.finger_target,
-                                       grasp_bonus=self.grasp_bonus)}
+                                       grasp_bonus=self.grasp_bonus,
+                                       palm_weight=self.palm_weight)}
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> RLSettings:

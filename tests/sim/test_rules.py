@@ -152,3 +152,19 @@ def test_r_finger_and_r_palm_against_hand_computed_values():
         assert e._reward_terms(sim3, prev, e._status(sim3))["grasp_bonus"] == 0.0
     finally:
         e.close()
+
+
+def test_part_surface_r_finger_weighs_the_palm_term():
+    """part_surface on a task whose success needs the palm: four distal-link terms and the
+    palm's, each min(-d, lambda), the palm's times palm_weight."""
+    rc = RewardConfig(finger_lambda=-0.03, finger_target="part_surface", palm_weight=4.0)
+    e = gymnasium.make(ENV_IDS["laptop"], split="test", instances=(0,), reward=rc).unwrapped
+    e.reset(seed=0)
+    try:
+        sim = e._read()
+        d = np.array([0.0, 0.01, 0.05, 0.2, 0.08])  # four links, then the palm
+        e._tip_part_distances = lambda palm=False: d if palm else d[:4]
+        terms = e._reward_terms(sim, sim, e._status(sim))
+        assert terms["r_finger"] == pytest.approx(-0.03 - 0.03 - 0.05 - 0.2 + 4.0 * -0.08)
+    finally:
+        e.close()

@@ -360,7 +360,9 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
             distances = self._tip_part_distances(palm=self.rules.grasp.needs_palm)
         else:
             distances = np.linalg.norm(hand.tips - sim.part.goal_point, axis=1)
-        r_finger = float(np.minimum(-distances, rc.finger_lambda).sum())
+        weights = np.ones(len(distances))
+        weights[4:] = rc.palm_weight  # the palm's term, where there is one
+        r_finger = float((weights * np.minimum(-distances, rc.finger_lambda)).sum())
         palm_turn = hand.palm_rot @ self._palm_R0.T
         part_turn = sim.part.link_rot @ self._part_R0.T
         r_palm = -min(_rotation_angle(palm_turn @ part_turn.T), rc.palm_gamma)

@@ -80,6 +80,10 @@ class RewardConfig:
     palm_gamma: float = 1.0  # gamma: cap of the palm's rotation error (rad), > 0
     completion_delta: float = 0.01  # delta: the completion bonus per remaining step
     grasp_bonus: float = 0.0  # per step while the task's "grasped" rule holds (ours), >= 0
+    # part_surface, where success needs the palm on the part: the palm's term's weight in
+    # r_finger (ours; the fingertips' is 1). Executed laptop grasps start with the palm 5-10 cm
+    # off the lid, and at weight 1 the pull to close that is a few hundredths of the reward.
+    palm_weight: float = 1.0
     palm_motion_weight: float = 1.0  # weight of |G_{t+1} - G_t| in r_robot (the paper's 1)
     arm_qvel_weight: float = 1.0  # weight of q_vel in r_robot (the paper's 1)
     collision_weight: float = 1.0  # weight of each colliding arm link in r_en (the paper's 1)
@@ -96,6 +100,8 @@ class RewardConfig:
         if self.finger_lambda > 0:
             raise ConfigError(f"finger_lambda must be <= 0 (a ceiling on -distance), got "
                               f"{self.finger_lambda}")
+        if self.palm_weight < 0:
+            raise ConfigError(f"palm_weight must be >= 0, got {self.palm_weight}")
         if self.grasp_bonus < 0:
             raise ConfigError(f"grasp_bonus must be >= 0, got {self.grasp_bonus}")
         if self.palm_gamma <= 0:
