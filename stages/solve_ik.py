@@ -42,8 +42,8 @@ class SolveIKConfig:
     scene: Path  # the dex.scenes artifact the grasps were mapped on (its cloud checks the arm)
     out: Path  # the dex.ik artifact to write
     batch: int = 8  # candidates per batched IK solve
-    # Seed rounds per solve. An unreachable candidate costs every round; on the scenes measured,
-    # 2 rounds of 8 seeds found every candidate that 20 rounds of 16 seeds found.
+    # Seed rounds per solve. An unreachable candidate costs every round; 2 rounds of 8 seeds solve
+    # 99.6 % of random reachable targets, 8 rounds 100 % (bench/ik.py, 1000 targets).
     rounds: int = 2
     seeds_per_round: int = 8  # IK seeds per target and round
     seed: int = 0  # root of the random IK seeds

@@ -14,7 +14,11 @@ torch.set_num_threads(1)
 
 @pytest.fixture(scope="module")
 def ik() -> ArmIK:
-    return ArmIK()
+    """The solver as `dex solve-ik` runs it by default (its rounds and seeds per round)."""
+    from stages.solve_ik import SolveIKConfig
+
+    fields = SolveIKConfig.__dataclass_fields__
+    return ArmIK(rounds=fields["rounds"].default, seeds_per_round=fields["seeds_per_round"].default)
 
 
 @pytest.fixture(scope="module")
