@@ -9,6 +9,7 @@ code.
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import gymnasium as gym
@@ -33,6 +34,19 @@ def policy_kwargs(backbone: str | None, pick_bf16: bool, log_std_init: float,
         "activation_fn": nn.ReLU,
         "log_std_init": log_std_init,
     }
+
+
+def load_backbone(policy: Any, backbone: str | os.PathLike[str] | None) -> None:
+    """Put a `dex pretrain` backbone into ``policy``'s point branch, after SB3 built it.
+
+    SB3's ``ortho_init`` re-initialises every ``nn.Linear`` of the features extractor once the
+    policy is built, so the weights the extractor loaded in its constructor are gone by then;
+    they are loaded again here (in place: the optimizer's parameters stay the same tensors).
+    """
+    from stages.nets.extractors import load_point_backbone
+
+    if backbone is not None:
+        load_point_backbone(policy.features_extractor.point_net, backbone)
 
 
 def inference_policy(observation_space: gym.spaces.Dict, action_space: gym.spaces.Box,

@@ -61,9 +61,9 @@ def build_ppo(venv: Any, s: RLSettings, backbone: Path | None, seed: int,
     """Upstream SB3 PPO with the paper's network and the settings ``s``."""
     from stable_baselines3 import PPO
 
-    from stages.rl.policy import policy_kwargs
+    from stages.rl.policy import load_backbone, policy_kwargs
 
-    return PPO(
+    model = PPO(
         "MultiInputPolicy", venv, learning_rate=s.lr, n_steps=s.n_steps, batch_size=s.batch_size,
         n_epochs=s.n_epochs, gamma=s.gamma, gae_lambda=s.gae_lambda, clip_range=s.clip_range,
         ent_coef=s.ent_coef, vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm,
@@ -71,6 +71,8 @@ def build_ppo(venv: Any, s: RLSettings, backbone: Path | None, seed: int,
         tensorboard_log=None if tensorboard is None else str(tensorboard),
         seed=seed, device="cpu", verbose=0,
     )
+    load_backbone(model.policy, backbone)  # SB3's orthogonal init overwrote it
+    return model
 
 
 def _run_callback(trainer: Trainer) -> Any:

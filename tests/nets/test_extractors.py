@@ -80,12 +80,70 @@ def test_backbones_that_do_not_fit_are_refused(tmp_path):
         PointCloudStateExtractor(gym.spaces.Dict({"state": SPACE["state"]}))
 
 
-def test_sb3_policy_uses_it():
+def test_sb3_policy_uses_it(tmp_path):
+    """In SB3's policy the extractor is the pretrained backbone, the action depends on the cloud
+    but not on its point order, and the policy's loss trains the point branch."""
     from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
+    from stages.rl.policy import load_backbone, policy_kwargs
+
+    net, path = _model(tmp_path)
     policy = MultiInputActorCriticPolicy(
         SPACE, gym.spaces.Box(-1.0, 1.0, (22,), np.float32), lambda _: 1e-4,
-        features_extractor_class=PointCloudStateExtractor,
-    )
+        **policy_kwargs(str(path), pick_bf16=False, log_std_init=0.0))
+    load_backbone(policy, path)  # SB3's orthogonal init re-initialised the extractor
     actions, values, _ = policy(_obs())
     assert actions.shape == (2, 22) and values.shape == (2, 1)
+    # the policy's point features are the pretrained backbone's
+    obs = _obs(1)
+    with torch.no_grad():
+        cloud = torch.cat([obs["points"], obs["imagined"]], dim=1)
+        expected = net.backbone(cloud * net.cfg.input_scale).max(1).values
+        torch.testing.assert_close(policy.features_extractor(obs)[:, :256], expected, atol=1e-5,
+                                   rtol=1e-5)
+    with torch.no_grad():
+        mean = policy.get_distribution(obs).distribution.mean
+        shuffled = {**obs, "points": obs["points"][:, torch.randperm(512)]}
+        torch.testing.assert_close(policy.get_distribution(shuffled).distribution.mean, mean)
+        moved = {**obs, "points": obs["points"] * 0.5}
+        assert not torch.allclose(policy.get_distribution(moved).distribution.mean, mean)
+    # a step on the policy's loss changes the point branch
+    before = [p.detach().clone() for p in policy.features_extractor.point_net.parameters()]
+    _, log_prob, _ = policy.evaluate_actions(obs, torch.zeros(1, 22))
+    policy.optimizer.zero_grad()
+    (-log_prob.mean()).backward()
+    policy.optimizer.step()
+    after = list(policy.features_extractor.point_net.parameters())
+    assert any(not torch.equal(a, b) for a, b in zip(after, before, strict=True))
+
+
+class _SpaceEnv(gym.Env):
+    observation_space = SPACE
+    action_space = gym.spaces.Box(-1.0, 1.0, (22,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        return SPACE.sample(), {}
+
+    def step(self, action):
+        return SPACE.sample(), 0.0, False, False, {}
+
+
+def test_dex_train_ppo_starts_from_the_pretrained_backbone(tmp_path):
+    """`build_ppo` (what dex train runs): the point branch of the PPO policy is the backbone's,
+    after SB3's orthogonal init (which would otherwise have replaced it)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from stages.rl.config import RLSettings
+    from stages.rl.trainer import build_ppo
+
+    net, path = _model(tmp_path)
+    model = build_ppo(DummyVecEnv([_SpaceEnv]), RLSettings(n_envs=1), path, seed=0)
+    obs = _obs(1)
+    with torch.no_grad():
+        cloud = torch.cat([obs["points"], obs["imagined"]], dim=1)
+        expected = net.backbone(cloud * net.cfg.input_scale).max(1).values
+        torch.testing.assert_close(model.policy.features_extractor(obs)[:, :256], expected,
+                                   atol=1e-5, rtol=1e-5)
+    scratch = build_ppo(DummyVecEnv([_SpaceEnv]), RLSettings(n_envs=1), None, seed=0)
+    with torch.no_grad():
+        assert not torch.allclose(scratch.policy.features_extractor(obs)[:, :256], expected)
