@@ -184,6 +184,50 @@ def test_contact_graspnet_proposes_on_the_functional_part(make_scenes) -> None:
     _check_valid(grasps, scene)
 
 
+class _FakeCGN:
+    """Stands in for the network (which needs the cgn extra): for each farthest-point centre it
+    returns the Panda pose of the nearest of ``grasps`` (graspnet frame), confident (logit +5)
+    on the functional part and not (-5) elsewhere."""
+
+    def __init__(self, grasps: GraspSet, mean_holder: list, functional: np.ndarray) -> None:
+        self.grasps, self.mean_holder, self.functional = grasps, mean_holder, functional
+
+    def __call__(self, x, pcd_poses, batch, idxs, gripper_depth, gripper_width):
+        centres = pcd_poses[idxs].numpy().astype(float)
+        mean = self.mean_holder[0]
+        g = self.grasps
+        nearest = cKDTree(g.translation.astype(float) - mean).query(centres)[1]
+        R = g.rotation.astype(float)[nearest]
+        a, c = R[:, :, 0], R[:, :, 1]  # graspnet: x approach, y closing
+        panda = np.tile(np.eye(4), (len(nearest), 1, 1))
+        panda[:, :3, 0], panda[:, :3, 1], panda[:, :3, 2] = c, R[:, :, 2], a
+        depth = cgn.ContactGraspNetConfig().depth_m
+        panda[:, :3, 3] = g.translation.astype(float)[nearest] - mean - (cgn.PANDA_DEPTH_M - depth) * a
+        logits = np.where(self.functional[idxs.numpy()], 5.0, -5.0)
+        return None, torch.as_tensor(panda), torch.as_tensor(logits), None, None, None
+
+
+def test_contact_graspnet_adapter_turns_network_poses_into_valid_grasps(make_box_handle_scene) -> None:
+    """The backend's own code (frames, cloud subsampling, widths measured from the cloud, the
+    collision filter, the functional-part filter) with the network replaced: this runs without
+    the extra, so the adapter is tested everywhere the suite runs."""
+    scene = _one_scene(make_box_handle_scene())
+    truth = AntipodalProposer().propose(scene, max_grasps=50, seed=0)
+    proposer = object.__new__(cgn.ContactGraspNetProposer)
+    proposer.config = cgn.ContactGraspNetConfig(max_points=len(scene.points))  # no subsampling
+    proposer.model = _FakeCGN(truth, [scene.points.mean(axis=0)], scene.functional_mask)
+    grasps = proposer.propose(scene, max_grasps=30, seed=0)
+    assert 5 <= len(grasps) <= 30
+    _check_valid(grasps, scene)
+    # each comes back in the frame it went in (rotation exact; centre re-centred on the part)
+    rot = truth.rotation.astype(float).reshape(len(truth), 9)
+    for g in grasps:
+        assert np.min(np.abs(rot - g.rotation[0].astype(float).reshape(9)).max(axis=1)) < 1e-5
+    assert np.all((grasps.width_m > 0.012) & (grasps.width_m < 0.04))  # the 1 cm bar + clearance
+    np.testing.assert_array_equal(proposer.propose(scene, max_grasps=30, seed=0).to_array(),
+                                  grasps.to_array())
+
+
 def test_anygrasp_says_what_is_missing(monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "gsnet", None)
     with pytest.raises(DexError, match=r"AnyGrasp SDK \(`from gsnet import AnyGrasp`") as info:
