@@ -15,8 +15,12 @@ capture-scene` does. Each goes through the whole of phase one, the steps of `dex
 `dex propose-grasps` -> `dex map-grasps` -> `dex solve-ik` with their defaults (scene index k
 seeds the random steps, as scene k of an artifact in those stages): the functional part by the
 `--model` net (or the ground truth with `--oracle-seg`), two-finger grasps by `--proposer`,
-four dexterous grasps each, the collision check, the one closest to the camera that the arm
-reaches with its links clear of the scene cloud. Besides the grasp (`grasp_qpos`: arm by IK, hand B) each row holds its pre-grasp and
+four dexterous grasps each, the collision check, the one closest to the camera (`--choose
+camera`, the paper's rule) or with its palm closest to the functional part's goal point
+(`--choose goal`) that the arm reaches with its links clear of the scene cloud. The goal rule
+exists because the toilet's "grasped" needs the palm within 0.1 m of the goal point, and the
+camera's choice put it 0.19-0.38 m away on 12 of 12 train scenes, where 9 of them had collision-free
+candidates within 0.1 m. Besides the grasp (`grasp_qpos`: arm by IK, hand B) each row holds its pre-grasp and
 the starts of the weaker priors: MGP (pre-grasp palm position, home palm rotation, open hand)
 and MGPR (pre-grasp palm pose, open hand). `valid` is False where no grasp was found.
 
@@ -53,6 +57,7 @@ class PlanInitsConfig:
     model: Path | None = None  # dex train-seg model of the task
     oracle_seg: bool = False  # the ground-truth functional part instead of a model's
     proposer: str = "antipodal"  # two-finger grasp backend
+    choose: str = "camera"  # the winning candidate: closest to the camera (paper) or to the goal
     max_grasps: int = 50  # most two-finger grasps per placement
     grasp_seed: int = 0  # root seed of the proposer, the segmenter's draws and the IK seeds
     workers: int = 1  # worker processes
@@ -78,6 +83,10 @@ class PlanInitsConfig:
             from stages.grasping.proposers import check_proposer
 
             check_proposer(self.proposer)
+            from stages.grasping.prior import CHOOSE_RULES
+            from stages.sim.tasks.config import check_choice
+
+            check_choice("choose", self.choose, CHOOSE_RULES)
             self.spec()  # checks task, split, n and instances
         if self.out.exists() and not self.overwrite:
             raise OutputExistsError(f"{self.out} exists; pass --overwrite to replace it")
@@ -87,7 +96,7 @@ class PlanInitsConfig:
         from stages.grasping.prior import IKSettings, PriorSettings
 
         assert self.task is not None
-        prior = PriorSettings(proposer=self.proposer, max_grasps=self.max_grasps,
+        prior = PriorSettings(proposer=self.proposer, choose=self.choose, max_grasps=self.max_grasps,
                               seed=self.grasp_seed, ik=IKSettings(seed=self.grasp_seed))
         return PlanSpec(self.task, self.split, self.n, tuple(self.instances), self.seed, self.big,
                         self.model, prior)
@@ -147,6 +156,7 @@ def cli(
     model: Annotated[Path | None, typer.Option(help="dex.model from dex train-seg.")] = None,
     oracle_seg: Annotated[bool, typer.Option("--oracle-seg", help="Ground-truth functional part.")] = False,
     proposer: Annotated[str, typer.Option(help="Two-finger grasp backend.")] = "antipodal",
+    choose: Annotated[str, typer.Option(help="Winning grasp: camera (closest to it, the paper's) or goal (palm closest to the goal point).")] = "camera",
     max_grasps: Annotated[int, typer.Option(help="Most two-finger grasps per placement.")] = 50,
     grasp_seed: Annotated[int, typer.Option(help="Root seed of proposer, segmenter and IK.")] = 0,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 1,
@@ -158,5 +168,5 @@ def cli(
 
     run(PlanInitsConfig(out=out, task=task, split=split, n=n, instances=list(instance or []),
                         seed=seed, big=big, model=model, oracle_seg=oracle_seg, proposer=proposer,
-                        max_grasps=max_grasps, grasp_seed=grasp_seed, workers=workers, shard=shard,
+                        choose=choose, max_grasps=max_grasps, grasp_seed=grasp_seed, workers=workers, shard=shard,
                         merge=merge_paths(shards, merge, "plan-inits"), overwrite=overwrite))

@@ -134,8 +134,10 @@ def plan_one(spec: PlanSpec, k: int) -> tuple[dict[str, Any], PlannedGrasp]:
     instance, seed = spec.placement(k)
     capture = capture_sim_scene(_view_for(spec, instance), seed, big=spec.big)
     cam = capture.camera
+    view = _view_for(spec, instance)
     plan = _prior_for(spec).plan(capture.points, capture.labels, cam.T_robot_cam, cam.K,
-                                 (cam.width, cam.height), index=k)
+                                 (cam.width, cam.height), index=k,
+                                 goal_point=view.world.goal_point())
     row = {
         "placement": k, "instance": instance, "seed": seed, "object_xyz": capture.object_xyz,
         "object_yaw": capture.object_yaw, "palm_pose": plan.palm_pose,

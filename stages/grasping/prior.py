@@ -73,11 +73,18 @@ class IKSettings:
     arm_margin_m: float = 0.005
 
 
+CHOOSE_RULES: tuple[str, ...] = ("camera", "goal")
+
+
 @dataclass(frozen=True)
 class PriorSettings:
     """Everything a plan depends on besides the capture and the segmenter."""
 
     proposer: str = DEFAULT_PROPOSER
+    # Which collision-free candidate wins: "camera", the one closest to the initial camera (the
+    # paper's rule), or "goal", the one whose palm is closest to the functional part's goal point
+    # (where the task's "grasped" rule wants the palm).
+    choose: str = "camera"
     max_grasps: int = 50
     seed: int = 0  # root seed of the proposer and of the segmenter's sub-cloud draws
     table_path: Path = DEFAULT_TABLE_PATH
@@ -107,15 +114,16 @@ def solve_scene(
     palm_pose: NDArray[np.floating],
     pregrasp_palm_pose: NDArray[np.floating],
     reject_reason: NDArray[np.integer],
-    camera_distance_m: NDArray[np.floating],
+    rank: NDArray[np.floating],
     cloud: NDArray[np.floating],
     batch: int = 8,
     arm_margin_m: float = 0.005,
 ) -> GraspIK:
-    """IK for the kept candidates of one scene, closest to the camera first, until one is
-    reachable with its pre-grasp and the arm at both is clear of the scene ``cloud``."""
+    """IK for the kept candidates of one scene, lowest ``rank`` first (the camera distance: the
+    paper's rule), until one is reachable with its pre-grasp and the arm at both is clear of
+    the scene ``cloud``."""
     kept = np.flatnonzero(np.asarray(reject_reason) == RejectReason.NONE)
-    order = kept[np.argsort(np.asarray(camera_distance_m)[kept], kind="stable")]
+    order = kept[np.argsort(np.asarray(rank)[kept], kind="stable")]
     arm_check = ArmCloudChecker(cloud, margin_m=arm_margin_m) if len(order) else None
     return solve_first_reachable(ik, palm_pose, pregrasp_palm_pose, order, batch, arm_check)
 
@@ -182,7 +190,8 @@ class GraspPrior:
 
     def plan(self, points: NDArray[np.floating], labels: NDArray[np.int8] | None,
              camera_pose: NDArray[np.floating], camera_K: NDArray[np.floating],
-             image_size: tuple[int, int], index: int) -> PlannedGrasp:
+             image_size: tuple[int, int], index: int,
+             goal_point: NDArray[np.floating] | None = None) -> PlannedGrasp:
         """Plan the grasp of one initial-camera capture.
 
         Args:
@@ -190,6 +199,8 @@ class GraspPrior:
             labels: (N,) its ground truth (the oracle segmenter needs it), or None.
             camera_pose: (4, 4) ``T_robot_cam``; camera_K: (3, 3); image_size: (w, h).
             index: the scene's index: seeds the proposer and the segmenter's draws.
+            goal_point: (3,) the functional part's goal point, robot base frame (``choose``
+                "goal" ranks the candidates by their palm's distance to it).
         """
         seconds: dict[str, float] = {}
         clock = time.perf_counter()
@@ -211,8 +222,14 @@ class GraspPrior:
         candidates, verdict = map_scene(grasps, scene.points, scene.camera_pose[:3, 3], self.table_z,
                                         self.table, self.model, s.mapping)
         lap("map_collide")
+        if s.choose == "goal":
+            if goal_point is None:
+                raise ValueError("choose='goal' needs the goal point")
+            rank = np.linalg.norm(candidates.palm_pose[:, :3, 3] - np.asarray(goal_point), axis=1)
+        else:
+            rank = verdict.camera_distance_m
         result = solve_scene(self.ik, candidates.palm_pose, candidates.pregrasp_palm_pose,
-                             verdict.reject_reason, verdict.camera_distance_m, scene.points,
+                             verdict.reject_reason, rank, scene.points,
                              s.ik.batch, s.ik.arm_margin_m)
         lap("ik")
         nan22 = np.full(N_JOINTS, np.nan)

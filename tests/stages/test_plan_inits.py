@@ -16,6 +16,7 @@ from stages.capture_scene import CaptureSceneConfig
 from stages.capture_scene import run as capture
 from stages.cli import app
 from stages.core.artifacts import read_artifact
+from stages.core.errors import ConfigError
 from stages.grasping.ik import ArmIK
 from stages.map_grasps import MapGraspsConfig
 from stages.map_grasps import run as map_grasps
@@ -161,3 +162,33 @@ def test_bad_input_gets_a_one_line_error(tmp_path, args, code, message):
 def test_existing_output_needs_overwrite(plan):
     result = CliRunner().invoke(app, ["plan-inits", "--task", "laptop", "--oracle-seg", "--out", str(plan)])
     assert result.exit_code == 12 and "--overwrite" in result.output
+
+
+def test_choose_goal_puts_the_palm_nearer_the_goal_point(plan, tmp_path):
+    """--choose goal: of the same collision-free, reachable candidates, the one whose palm is
+    nearest the goal point wins, so the chosen palm is never farther from it than the camera
+    rule's choice, and nearer on some placement of these four."""
+    import gymnasium
+
+    from stages.sim.tasks import ENV_IDS
+
+    goal_plan = tmp_path / "goal.zarr"
+    run(PlanInitsConfig(out=goal_plan, task=TASK, split=SPLIT, n=4, instances=INSTANCES,
+                        oracle_seg=True, choose="goal"))
+    camera, goal = read_artifact(plan, "dex.inits"), read_artifact(goal_plan, "dex.inits")
+    assert goal.header["config"]["choose"] == "goal"
+    env = gymnasium.make(ENV_IDS[TASK], split=SPLIT).unwrapped
+    try:
+        gaps = []
+        for k in range(4):
+            env.reset(options={"instance": int(camera.load("instance")[k]),
+                               "placement_seed": int(camera.load("seed")[k])})
+            target = env.world.goal_point()
+            d = [np.linalg.norm(a.load("palm_pose")[k][:3, 3] - target) for a in (camera, goal)]
+            if camera.load("valid")[k] and goal.load("valid")[k]:
+                gaps.append(d[0] - d[1])
+    finally:
+        env.close()
+    assert gaps and min(gaps) >= -1e-9 and max(gaps) > 0.01, gaps
+    with pytest.raises(ConfigError, match="choose"):
+        PlanInitsConfig(out=tmp_path / "x.zarr", task=TASK, oracle_seg=True, choose="nearest")
