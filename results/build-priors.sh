@@ -18,12 +18,17 @@ for task in "$@"; do
   # which the camera's choice misses (see `dex plan-inits --help`); the others keep the paper's.
   case $task in toilet) choose=goal ;; *) choose=camera ;; esac
   mkdir -p "$d" "$r"
-  [ -e $d/seg-train.zarr ] || $DEX gen-data --task $task --kind seg --split train --n $SEG_N --out $d/seg-train.zarr
-  [ -e $d/seg-test.zarr ] || $DEX gen-data --task $task --kind seg --split test --n $SEG_TEST_N --out $d/seg-test.zarr
+  # The datasets are made only where the model they train is missing.
+  if [ ! -e $r/seg.zarr ]; then
+    [ -e $d/seg-train.zarr ] || $DEX gen-data --task $task --kind seg --split train --n $SEG_N --out $d/seg-train.zarr
+    [ -e $d/seg-test.zarr ] || $DEX gen-data --task $task --kind seg --split test --n $SEG_TEST_N --out $d/seg-test.zarr
+  fi
   [ -e $r/seg.zarr ] || $DEX train-seg $d/seg-train.zarr --val $d/seg-test.zarr --time-limit-min $SEG_MIN --threads 1 --out $r/seg.zarr
   [ -e $r/inits-train.zarr ] || $DEX plan-inits --task $task --split train --n $INITS_N --model $r/seg.zarr --choose $choose --workers 2 --out $r/inits-train.zarr
   [ -e $r/inits-test.zarr ] || $DEX plan-inits --task $task --split test --n $TEST_INITS_N --model $r/seg.zarr --choose $choose --workers 2 --out $r/inits-test.zarr
-  [ -e $d/pretrain-train.zarr ] || $DEX gen-data --task $task --kind pretrain --split train --n $PRE_N --out $d/pretrain-train.zarr
-  [ -e $d/pretrain-test.zarr ] || $DEX gen-data --task $task --kind pretrain --split test --n $PRE_TEST_N --out $d/pretrain-test.zarr
+  if [ ! -e $r/backbone.zarr ]; then
+    [ -e $d/pretrain-train.zarr ] || $DEX gen-data --task $task --kind pretrain --split train --n $PRE_N --out $d/pretrain-train.zarr
+    [ -e $d/pretrain-test.zarr ] || $DEX gen-data --task $task --kind pretrain --split test --n $PRE_TEST_N --out $d/pretrain-test.zarr
+  fi
   [ -e $r/backbone.zarr ] || $DEX pretrain $d/pretrain-train.zarr --val $d/pretrain-test.zarr --epochs $PRE_EPOCHS --threads 1 --out $r/backbone.zarr
 done
