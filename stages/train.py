@@ -193,6 +193,7 @@ def cli(
     grasp_start: Annotated[str, typer.Option(help="Grasp start: execute (close on the part) or teleport.")] = RLSettings.grasp_start,
     finger_target: Annotated[str, typer.Option(help="r_finger's target: goal_point or part_surface.")] = RLSettings.finger_target,
     grasp_bonus: Annotated[float, typer.Option(help="Reward per step while 'grasped' holds (0: the paper's).")] = RLSettings.grasp_bonus,
+    grasp_bonus_scale: Annotated[str, typer.Option(help="Grasp bonus: flat, or progress (times the task's progress).")] = RLSettings.grasp_bonus_scale,
     palm_weight: Annotated[float, typer.Option(help="Weight of the palm's distance to the part in r_finger.")] = RLSettings.palm_weight,
     horizon: Annotated[int, typer.Option(help="Env steps per episode.")] = RLSettings.horizon,
     solver_iterations: Annotated[int, typer.Option(help="pybullet solver iterations.")] = RLSettings.solver_iterations,
@@ -207,7 +208,8 @@ def cli(
         norm_reward=norm_reward, update_threads=update_threads,
         rollout_threads=rollout_threads, gather_max=gather_max, pick_bf16=pick_bf16,
         hand_action=hand_action, hand_action_scale=hand_action_scale, grasp_start=grasp_start,
-        finger_target=finger_target, grasp_bonus=grasp_bonus, palm_weight=palm_weight,
+        finger_target=finger_target, grasp_bonus=grasp_bonus, grasp_bonus_scale=grasp_bonus_scale,
+        palm_weight=palm_weight,
         horizon=horizon, solver_iterations=solver_iterations,
         workspace=workspace)
     run(TrainConfig(task=task, out=out, init=init, inits=inits, test_inits=test_inits,

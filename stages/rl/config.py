@@ -35,7 +35,7 @@ from stages.core.errors import ConfigError, check_range
 from stages.sim.tasks.config import INIT_MODES, EnvConfig, RewardConfig, check_choice
 
 # What a setting added later meant in runs stored before it (their behaviour then).
-_ABSENT: dict[str, Any] = {"grasp_bonus": 0.0, "palm_weight": 1.0}
+_ABSENT: dict[str, Any] = {"grasp_bonus": 0.0, "grasp_bonus_scale": "flat", "palm_weight": 1.0}
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,7 @@ class RLSettings:
             functional part).
         grasp_bonus: reward per step while the task's "grasped" rule holds (ours; 0 is the
             paper's reward).
+        grasp_bonus_scale: "flat", or "progress": the bonus times the task's progress.
         palm_weight: weight of the palm's distance to the part in r_finger (part_surface, tasks
             whose success needs the palm on the part; the fingertips' weight is 1).
         horizon: env steps per episode (DexArt 250).
@@ -99,7 +100,8 @@ class RLSettings:
     hand_action_scale: float = 0.5
     grasp_start: str = "execute"
     finger_target: str = "part_surface"
-    grasp_bonus: float = 0.5
+    grasp_bonus: float = 1.0
+    grasp_bonus_scale: str = "progress"
     palm_weight: float = 5.0
     horizon: int = 250
     solver_iterations: int = 50
@@ -140,6 +142,7 @@ class RLSettings:
                 "solver_iterations": self.solver_iterations,
                 "reward": RewardConfig(finger_target=self.finger_target,
                                        grasp_bonus=self.grasp_bonus,
+                                       grasp_bonus_scale=self.grasp_bonus_scale,
                                        palm_weight=self.palm_weight)}
 
     @classmethod

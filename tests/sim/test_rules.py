@@ -147,6 +147,14 @@ def test_r_finger_and_r_palm_against_hand_computed_values():
         big = Rotation.from_rotvec([0.0, 0.0, 0.9]).as_matrix()
         sim2 = replace(sim, hand=replace(hand, palm_rot=big @ e._palm_R0))
         assert e._reward_terms(sim2, prev, e._status(sim2))["r_palm"] == pytest.approx(-0.5)
+        # scaled by the progress: the same grasped state pays grasp_bonus x progress
+        rc_p = RewardConfig(finger_target="goal_point", grasp_bonus=0.25, grasp_bonus_scale="progress")
+        e.cfg = replace(e.cfg, reward=rc_p)
+        held = _state(e, progress=0.4)
+        status = e._status(held)
+        assert status["grasped"]
+        assert e._reward_terms(held, prev, status)["grasp_bonus"] == pytest.approx(0.25 * 0.4)
+        e.cfg = replace(e.cfg, reward=rc)
         # not grasped (no contact): no bonus
         sim3 = replace(sim, contacts=HandContacts(frozenset(), False, 0))
         assert e._reward_terms(sim3, prev, e._status(sim3))["grasp_bonus"] == 0.0

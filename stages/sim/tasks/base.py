@@ -372,6 +372,8 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         completion_bonus = (rc.completion_delta * (self.cfg.horizon - self.t)
                             if status["success"] else 0.0)
         grasp_bonus = rc.grasp_bonus if status["grasped"] else 0.0
+        if rc.grasp_bonus_scale == "progress":
+            grasp_bonus *= progress_term
         r_co = progress_term + grasp_bonus + completion_bonus
 
         motion = np.concatenate([hand.palm_pos - prev.hand.palm_pos,

@@ -31,8 +31,9 @@ How the text is read where it leaves room:
   point: the functional part's red ball where the part is now; the palm is ``palm_center``.
 * ``IsCompletion``: the task's success now; ``H_s`` the horizon, ``H_c`` the step just taken
   (1 to ``H_s``), so finishing early pays more.
-* ``grasp_bonus * IsGrasped`` (ours, 0 by default: the paper's reward has no such term): a
-  reward per step while the task's "grasped" rule holds (palm near the part, enough finger
+* ``grasp_bonus * IsGrasped`` (ours, 0 by default: the paper's reward has no such term; times
+  ``Progress(task)`` with ``grasp_bonus_scale="progress"``): a reward per step while the
+  task's "grasped" rule holds (palm near the part, enough finger
   groups and, for laptop and faucet, the palm on it). Success needs that rule; without the
   term nothing but the rare success itself rewards the palm's contact, and trained laptop
   policies opened the lid fully with two or three finger groups on it and the palm off.
@@ -60,6 +61,7 @@ WORKSPACES: tuple[str, ...] = ("normal", "big")
 HAND_ACTIONS: tuple[str, ...] = ("absolute", "relative")
 GRASP_STARTS: tuple[str, ...] = ("teleport", "execute")
 FINGER_TARGETS: tuple[str, ...] = ("goal_point", "part_surface")
+GRASP_BONUS_SCALES: tuple[str, ...] = ("flat", "progress")
 # Fingertips farther than this from the functional part count as this far (part_surface).
 FINGER_SURFACE_MAX_M = 0.5
 
@@ -80,6 +82,10 @@ class RewardConfig:
     palm_gamma: float = 1.0  # gamma: cap of the palm's rotation error (rad), > 0
     completion_delta: float = 0.01  # delta: the completion bonus per remaining step
     grasp_bonus: float = 0.0  # per step while the task's "grasped" rule holds (ours), >= 0
+    # "flat": grasp_bonus per grasped step; "progress": grasp_bonus x Progress(task) per grasped
+    # step, so that holding the part pays as it moves (success is both at once). Flat, a
+    # laptop policy learned to press its palm on the closed lid and keep it there.
+    grasp_bonus_scale: str = "flat"
     # part_surface, where success needs the palm on the part: the palm's term's weight in
     # r_finger (ours; the fingertips' is 1). Executed laptop grasps start with the palm 5-10 cm
     # off the lid, and at weight 1 the pull to close that is a few hundredths of the reward.
@@ -94,9 +100,10 @@ class RewardConfig:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if f.name != "finger_target":
+            if f.name not in ("finger_target", "grasp_bonus_scale"):
                 check_range(f"reward.{f.name}", getattr(self, f.name))
         check_choice("finger_target", self.finger_target, FINGER_TARGETS)
+        check_choice("grasp_bonus_scale", self.grasp_bonus_scale, GRASP_BONUS_SCALES)
         if self.finger_lambda > 0:
             raise ConfigError(f"finger_lambda must be <= 0 (a ceiling on -distance), got "
                               f"{self.finger_lambda}")
