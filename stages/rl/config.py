@@ -22,6 +22,13 @@ this machine; README "Phase two" for the runs behind each choice):
   it pulls the hand off the planned grasp, which is often far along the lid from the ball. On
   20 k steps from the grasp start (laptop, TRAIN placements, results/choices/): mean progress
   0.62 against 0.27.
+* ``grasp_bonus`` 1.0 with ``grasp_bonus_scale`` "progress" and ``palm_weight`` 5 (ours; the
+  paper's reward has neither): success is "progress > 0.95 while grasped", and trained laptop
+  policies opened the lid fully with the palm off it (the executed grasps start with the palm
+  5-10 cm from the lid); a flat bonus was learned as "press the palm on the closed lid and hold"
+  (results/choices/laptop-grasp-flat-bonus-80k), so the bonus pays in proportion to progress.
+* The pretrained backbone is loaded after SB3 builds the policy: SB3's orthogonal init would
+  otherwise replace it (runs made before this fix, in results/choices/, trained without it).
 * ``pick_bf16`` off: on this machine's AVX2 CPU (no native bfloat16) the bfloat16 winner search
   is several times slower than float32 (bench/pointnet.py), not faster as ppo-on-cpu.md measured.
 """
