@@ -14,9 +14,9 @@ PRE_N=${PRE_N:-2000} PRE_TEST_N=${PRE_TEST_N:-320} PRE_EPOCHS=${PRE_EPOCHS:-10}
 INITS_N=${INITS_N:-400} TEST_INITS_N=${TEST_INITS_N:-120}
 for task in "$@"; do
   d=out/$task r=results/$task
-  # The winning grasp: the toilet's "grasped" needs the palm within 0.1 m of the goal point,
-  # which the camera's choice misses (see `dex plan-inits --help`); the others keep the paper's.
-  case $task in toilet) choose=goal ;; *) choose=camera ;; esac
+  # The winning grasp: the toilet's and laptop's "grasped" needs the palm within 0.1 / 0.2 m of
+  # the goal point, which the camera's choice misses (`dex plan-inits --help`); others: paper's.
+  case $task in toilet|laptop) choose=goal ;; *) choose=camera ;; esac
   mkdir -p "$d" "$r"
   # The datasets are made only where the model they train is missing.
   if [ ! -e $r/seg.zarr ]; then
