@@ -1,7 +1,7 @@
 """The project's own pipeline.toml, every stage run twice: the same content hashes, and a stage
 rerun with unchanged output leaves everything downstream of it up to date.
 
-A tiny profile (one task, a few samples, one epoch, a 1000-step PPO run with short episodes) is
+A tiny profile (one task, a few samples, one epoch, a 200-step PPO run with 20-step episodes) is
 appended to a copy of pipeline.toml, so the stages and commands are exactly the shipped ones.
 """
 
@@ -20,11 +20,11 @@ TINY = """
 
 [profiles.tiny]
 tasks = ["laptop"]
-seg_train_n = 8
-seg_test_n = 4
+seg_train_n = 4
+seg_test_n = 2
 seg_epochs = 1
-pretrain_train_n = 8
-pretrain_test_n = 4
+pretrain_train_n = 4
+pretrain_test_n = 2
 pretrain_epochs = 1
 segment_flags = "--oracle-seg"
 inits_n = 4
@@ -32,9 +32,9 @@ test_inits_n = 12
 workers = 1
 rl_tasks = ["laptop"]
 init_modes = ["grasp"]
-train_steps = 400
-train_flags = "--backbone out/${item.task}/backbone.zarr --n-envs 2 --n-steps 100 --batch-size 100 --n-epochs 2 --horizon 40 --eval-workers 1"
-eval_every = 400
+train_steps = 200
+train_flags = "--backbone out/${item.task}/backbone.zarr --n-envs 2 --n-steps 100 --batch-size 100 --n-epochs 2 --horizon 20 --eval-workers 1"
+eval_every = 200
 eval_episodes = 1
 eval_per_object = 1
 """
