@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Callable
 from types import ModuleType
 from typing import Annotated, Any
@@ -32,7 +31,7 @@ from stages import (
     train,
     train_seg,
 )
-from stages.core.errors import ConfigError, DexError
+from stages.core.errors import DexError, check_finite_option
 from stages.core.progress import setup_logging
 
 app = typer.Typer(
@@ -60,10 +59,7 @@ def _one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
         try:
             # Every numeric option finite, before the stage reads anything (NaN passes `x < 0`).
             for name, value in kwargs.items():
-                values = value if isinstance(value, (list, tuple)) else [value]
-                if any(isinstance(v, float) and not math.isfinite(v) for v in values):
-                    raise ConfigError(f"--{name.replace('_', '-')} must be a finite number, got "
-                                      f"{value}; pass a finite value")
+                check_finite_option(name, value)
             return fn(*args, **kwargs)
         except DexError as e:
             typer.echo(f"error: {e}", err=True)

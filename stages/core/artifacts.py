@@ -141,15 +141,21 @@ def hash_group(group: zarr.Group, schema: str, version: int, meta: Any) -> str:
     for path, arr in _walk_arrays(group):
         dims = list(arr.metadata.dimension_names or [])
         h.update(canonical_json([path, str(arr.dtype), list(arr.shape), dims]).encode())
-        if arr.size == 0:
-            continue
-        step = max(1, arr.chunks[0]) if arr.ndim else 1
-        if arr.ndim == 0:
-            h.update(np.ascontiguousarray(arr[()]).tobytes())
-            continue
-        for start in range(0, arr.shape[0], step):
-            h.update(np.ascontiguousarray(arr[start : start + step]).tobytes())
+        for block in chunk_blocks(arr):
+            h.update(np.ascontiguousarray(block).tobytes())
     return "sha256:" + h.hexdigest()
+
+
+def chunk_blocks(arr: Any) -> Iterator[np.ndarray]:
+    """An array's values, one row of chunks along the first axis at a time (all of a 0-d one)."""
+    if arr.size == 0:
+        return
+    if arr.ndim == 0:
+        yield arr[()]
+        return
+    step = max(1, arr.chunks[0])
+    for start in range(0, arr.shape[0], step):
+        yield arr[start : start + step]
 
 
 def _default_chunks(shape: tuple[int, ...], itemsize: int) -> tuple[int, ...]:
@@ -413,17 +419,19 @@ class Artifact:
 
     def compute_content_hash(self) -> str:
         """Hash the stored content now (the header records the hash at write time)."""
-        self.check_chunks()  # a damaged chunk: the one-line error naming its array
-        return hash_group(self.group, self.schema, self.schema_version, self.meta)
+        try:
+            return hash_group(self.group, self.schema, self.schema_version, self.meta)
+        except (RuntimeError, ValueError) as e:
+            if not _is_damaged_chunk(e):
+                raise
+            self.check_chunks()  # raises the one-line error naming the damaged array
+            raise
 
     def check_chunks(self) -> None:
         """Decode every chunk, so a damaged one (checksum) raises `CorruptArtifactError`."""
         for _, arr in self.arrays():
-            if arr.size == 0:
-                continue
-            step = max(1, arr.chunks[0]) if arr.ndim else 1
-            for start in range(0, arr.shape[0] if arr.ndim else 1, step):
-                arr[start:start + step] if arr.ndim else arr[()]
+            for _ in chunk_blocks(arr):
+                pass
 
     def verify(self) -> None:
         """Recompute the content hash and compare it with the header's."""

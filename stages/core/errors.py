@@ -119,12 +119,17 @@ def check_finite_fields(config: object) -> None:
     checked where the stage defines its meaning (NaN passes ``x < 0``, so this comes first).
     """
     import dataclasses
-    import math
 
     for f in dataclasses.fields(config):  # type: ignore[arg-type]
-        value = getattr(config, f.name)
-        values = value if isinstance(value, (list, tuple)) else [value]
-        for v in values:
-            if isinstance(v, float) and not math.isfinite(v):
-                raise ConfigError(f"--{f.name.replace('_', '-')} must be a finite number, got "
-                                  f"{v}; pass a finite value")
+        check_finite_option(f.name, getattr(config, f.name))
+
+
+def check_finite_option(name: str, value: object) -> None:
+    """Raise ConfigError if ``value`` (or any item of a list/tuple ``value``) is a non-finite
+    float, naming it as the option ``--name``."""
+    import math
+
+    for v in value if isinstance(value, (list, tuple)) else [value]:
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ConfigError(f"--{name.replace('_', '-')} must be a finite number, got {v}; "
+                              "pass a finite value")

@@ -132,9 +132,9 @@ def plan_one(spec: PlanSpec, k: int) -> tuple[dict[str, Any], PlannedGrasp]:
     from stages.datasets.scenes import capture_sim_scene
 
     instance, seed = spec.placement(k)
-    capture = capture_sim_scene(_view_for(spec, instance), seed, big=spec.big)
-    cam = capture.camera
     view = _view_for(spec, instance)
+    capture = capture_sim_scene(view, seed, big=spec.big)
+    cam = capture.camera
     plan = _prior_for(spec).plan(capture.points, capture.labels, cam.T_robot_cam, cam.K,
                                  (cam.width, cam.height), index=k,
                                  goal_point=view.world.goal_point())

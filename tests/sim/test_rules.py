@@ -8,6 +8,7 @@ dexart-benchmark.md's rule and the paper's formulas give by hand.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import replace
 
 import gymnasium
@@ -22,12 +23,21 @@ from stages.sim.world import HandContacts
 ALL_GROUPS = frozenset({"ff", "mf", "rf", "th"})
 
 
+@contextmanager
+def reset_env(task: str, **options):
+    """The task's env on test instance 0, reset with seed 0; closed afterwards."""
+    e = gymnasium.make(ENV_IDS[task], split="test", instances=(0,), **options).unwrapped
+    e.reset(seed=0)
+    try:
+        yield e
+    finally:
+        e.close()
+
+
 @pytest.fixture(scope="module", params=["laptop", "faucet", "toilet", "bucket"])
 def env(request):
-    e = gymnasium.make(ENV_IDS[request.param], split="test", instances=(0,)).unwrapped
-    e.reset(seed=0)
-    yield e
-    e.close()
+    with reset_env(request.param) as e:
+        yield e
 
 
 def _q_at(env, progress: float) -> float:
@@ -72,34 +82,24 @@ def test_grasped_follows_the_rule_of_each_task(env):
 
 @pytest.mark.parametrize("task", ["laptop", "toilet"])
 def test_lid_success_needs_progress_over_095_and_the_grasp(task):
-    e = gymnasium.make(ENV_IDS[task], split="test", instances=(0,)).unwrapped
-    e.reset(seed=0)
-    try:
+    with reset_env(task) as e:
         assert TASK_RULES[task].success_progress == 0.95
         assert not e._status(_state(e, progress=0.94))["success"]
         status = e._status(_state(e, progress=0.96))
         assert status["success"] and status["progress"] == pytest.approx(0.96)
         assert not e._status(_state(e, progress=0.96, groups={"th"}))["success"]  # not grasped
         e._success_ever = False
-    finally:
-        e.close()
 
 
 def test_faucet_success_needs_15_rad_turned_and_the_grasp():
-    e = gymnasium.make(ENV_IDS["faucet"], split="test", instances=(0,)).unwrapped
-    e.reset(seed=0)
-    try:
+    with reset_env("faucet") as e:
         assert not e._status(_state(e, turned=1.45))["success"]
         assert e._status(_state(e, turned=1.55))["success"]
         assert not e._status(_state(e, turned=1.55, palm=False))["success"]
-    finally:
-        e.close()
 
 
 def test_bucket_success_needs_progress_over_07_and_the_lift_but_no_contact():
-    e = gymnasium.make(ENV_IDS["bucket"], split="test", instances=(0,)).unwrapped
-    e.reset(seed=0)
-    try:
+    with reset_env("bucket") as e:
         far = 10.0  # the hand far away, touching nothing: the bucket's rule needs no grasp
         assert e._status(_state(e, progress=0.75, lift=0.26, palm_offset=far, groups=(),
                                 palm=False))["success"]
@@ -108,19 +108,13 @@ def test_bucket_success_needs_progress_over_07_and_the_lift_but_no_contact():
         # its completion progress: half the handle's, half the lift's share of 0.25 m
         status = e._status(_state(e, progress=0.6, lift=0.1))
         assert e.task_progress(status) == pytest.approx(0.5 * 0.6 + 0.5 * 0.1 / 0.25)
-    finally:
-        e.close()
 
 
 def test_success_ever_latches():
-    e = gymnasium.make(ENV_IDS["laptop"], split="test", instances=(0,)).unwrapped
-    e.reset(seed=0)
-    try:
+    with reset_env("laptop") as e:
         e._status(_state(e, progress=0.96))
         later = e._status(_state(e, progress=0.5))
         assert later["success_ever"] and not later["success"]
-    finally:
-        e.close()
 
 
 def test_r_finger_and_r_palm_against_hand_computed_values():
@@ -129,9 +123,7 @@ def test_r_finger_and_r_palm_against_hand_computed_values():
     grasped."""
     rc = RewardConfig(finger_lambda=-0.03, palm_gamma=0.5, finger_target="goal_point",
                       grasp_bonus=0.25)
-    e = gymnasium.make(ENV_IDS["laptop"], split="test", instances=(0,), reward=rc).unwrapped
-    e.reset(seed=0)
-    try:
+    with reset_env("laptop", reward=rc) as e:
         prev = e._read()
         goal = prev.part.goal_point
         offsets = np.array([[0.01, 0, 0], [0, 0.1, 0], [0, 0, -0.2], [0.3, 0.4, 0]])  # 1, 10, 20, 50 cm
@@ -158,21 +150,15 @@ def test_r_finger_and_r_palm_against_hand_computed_values():
         # not grasped (no contact): no bonus
         sim3 = replace(sim, contacts=HandContacts(frozenset(), False, 0))
         assert e._reward_terms(sim3, prev, e._status(sim3))["grasp_bonus"] == 0.0
-    finally:
-        e.close()
 
 
 def test_part_surface_r_finger_weighs_the_palm_term():
     """part_surface on a task whose success needs the palm: four distal-link terms and the
     palm's, each min(-d, lambda), the palm's times palm_weight."""
     rc = RewardConfig(finger_lambda=-0.03, finger_target="part_surface", palm_weight=4.0)
-    e = gymnasium.make(ENV_IDS["laptop"], split="test", instances=(0,), reward=rc).unwrapped
-    e.reset(seed=0)
-    try:
+    with reset_env("laptop", reward=rc) as e:
         sim = e._read()
         d = np.array([0.0, 0.01, 0.05, 0.2, 0.08])  # four links, then the palm
         e._tip_part_distances = lambda palm=False: d if palm else d[:4]
         terms = e._reward_terms(sim, sim, e._status(sim))
         assert terms["r_finger"] == pytest.approx(-0.03 - 0.03 - 0.05 - 0.2 + 4.0 * -0.08)
-    finally:
-        e.close()
