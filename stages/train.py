@@ -195,6 +195,8 @@ def cli(
     grasp_bonus: Annotated[float, typer.Option(help="Reward per step while 'grasped' holds (0: the paper's).")] = RLSettings.grasp_bonus,
     grasp_bonus_scale: Annotated[str, typer.Option(help="Grasp bonus: flat, or progress (times the task's progress).")] = RLSettings.grasp_bonus_scale,
     palm_weight: Annotated[float, typer.Option(help="Weight of the palm's distance to the part in r_finger.")] = RLSettings.palm_weight,
+    palm_bonus: Annotated[float, typer.Option(help="Reward per step with the palm on the part, times progress (laptop, faucet).")] = RLSettings.palm_bonus,
+    progress_gate: Annotated[str, typer.Option(help="Progress pays: always (none), while fingers hold the part (fingers), or grasped.")] = RLSettings.progress_gate,
     horizon: Annotated[int, typer.Option(help="Env steps per episode.")] = RLSettings.horizon,
     solver_iterations: Annotated[int, typer.Option(help="pybullet solver iterations.")] = RLSettings.solver_iterations,
     workspace: Annotated[str, typer.Option(help="Placement area: normal or big (16x).")] = RLSettings.workspace,
@@ -209,7 +211,7 @@ def cli(
         rollout_threads=rollout_threads, gather_max=gather_max, pick_bf16=pick_bf16,
         hand_action=hand_action, hand_action_scale=hand_action_scale, grasp_start=grasp_start,
         finger_target=finger_target, grasp_bonus=grasp_bonus, grasp_bonus_scale=grasp_bonus_scale,
-        palm_weight=palm_weight,
+        palm_weight=palm_weight, palm_bonus=palm_bonus, progress_gate=progress_gate,
         horizon=horizon, solver_iterations=solver_iterations,
         workspace=workspace)
     run(TrainConfig(task=task, out=out, init=init, inits=inits, test_inits=test_inits,

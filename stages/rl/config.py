@@ -42,7 +42,8 @@ from stages.core.errors import ConfigError, check_range
 from stages.sim.tasks.config import INIT_MODES, EnvConfig, RewardConfig, check_choice
 
 # What a setting added later meant in runs stored before it (their behaviour then).
-_ABSENT: dict[str, Any] = {"grasp_bonus": 0.0, "grasp_bonus_scale": "flat", "palm_weight": 1.0}
+_ABSENT: dict[str, Any] = {"grasp_bonus": 0.0, "grasp_bonus_scale": "flat", "palm_weight": 1.0,
+                           "palm_bonus": 0.0, "progress_gate": "none"}
 
 
 @dataclass(frozen=True)
@@ -81,6 +82,10 @@ class RLSettings:
         grasp_bonus_scale: "flat", or "progress": the bonus times the task's progress.
         palm_weight: weight of the palm's distance to the part in r_finger (part_surface, tasks
             whose success needs the palm on the part; the fingertips' weight is 1).
+        palm_bonus: reward per step while the palm touches the functional part, times the
+            task's progress (ours; laptop and faucet, whose success needs the palm on it).
+        progress_gate: when r_co's progress pays: "none" (always, the paper's), "fingers"
+            (while the grasp rule's number of finger groups touch the part) or "grasped".
         horizon: env steps per episode (DexArt 250).
         solver_iterations: pybullet solver iterations per physics step.
         workspace: placement area while training: "normal" or "big" (16x).
@@ -110,6 +115,8 @@ class RLSettings:
     grasp_bonus: float = 1.0
     grasp_bonus_scale: str = "progress"
     palm_weight: float = 5.0
+    palm_bonus: float = 0.0
+    progress_gate: str = "none"
     horizon: int = 250
     solver_iterations: int = 50
     workspace: str = "normal"
@@ -150,7 +157,9 @@ class RLSettings:
                 "reward": RewardConfig(finger_target=self.finger_target,
                                        grasp_bonus=self.grasp_bonus,
                                        grasp_bonus_scale=self.grasp_bonus_scale,
-                                       palm_weight=self.palm_weight)}
+                                       palm_weight=self.palm_weight,
+                                       palm_bonus=self.palm_bonus,
+                                       progress_gate=self.progress_gate)}
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> RLSettings:

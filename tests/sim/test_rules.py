@@ -162,3 +162,50 @@ def test_part_surface_r_finger_weighs_the_palm_term():
         e._tip_part_distances = lambda palm=False: d if palm else d[:4]
         terms = e._reward_terms(sim, sim, e._status(sim))
         assert terms["r_finger"] == pytest.approx(-0.03 - 0.03 - 0.05 - 0.2 + 4.0 * -0.08)
+
+
+def test_palm_bonus_pays_palm_contact_times_progress_where_success_needs_the_palm(env):
+    """palm_bonus x Progress(task) per step while the palm touches the functional part, on the
+    tasks whose grasp rule needs the palm (laptop, faucet); nothing elsewhere or off the part."""
+    rc = RewardConfig(finger_target="goal_point", palm_bonus=0.5)
+    before = env.cfg
+    env.cfg = replace(env.cfg, reward=rc)
+    try:
+        # one finger group: not "grasped", so only the palm's contact can pay
+        on = _state(env, groups=frozenset({"th"}), palm=True, progress=0.6)
+        off = _state(env, groups=frozenset({"th"}), palm=False, progress=0.6)
+        term_on = env._reward_terms(on, on, env._status(on))
+        term_off = env._reward_terms(off, off, env._status(off))
+        progress = env.task_progress(env._status(on))
+        if TASK_RULES[env.task].grasp.needs_palm:
+            assert progress > 0.3
+            assert term_on["palm_bonus"] == pytest.approx(0.5 * progress)
+            assert term_on["r_co"] - term_off["r_co"] == pytest.approx(0.5 * progress)
+        else:
+            assert term_on["palm_bonus"] == 0.0
+        assert term_off["palm_bonus"] == 0.0
+    finally:
+        env.cfg = before
+
+
+def test_progress_gate_pays_progress_only_while_the_hand_holds_the_part(env):
+    """progress_gate "fingers": r_co's progress only with the grasp rule's number of finger
+    groups on the part; "grasped": only while the whole rule holds; "none": always."""
+    rule = TASK_RULES[env.task].grasp
+    enough = frozenset(sorted(ALL_GROUPS)[: rule.min_finger_groups])
+    too_few = frozenset(sorted(ALL_GROUPS)[: rule.min_finger_groups - 1])
+    held = _state(env, groups=enough, palm=True, progress=0.6)
+    loose = _state(env, groups=too_few, palm=True, progress=0.6)
+    far = _state(env, groups=enough, palm=True, progress=0.6,
+                 palm_offset=1.5 * rule.palm_distance_m)  # fingers on, but not "grasped"
+    progress = env.task_progress(env._status(held))
+    assert progress > 0.3
+    before = env.cfg
+    try:
+        for gate, pays in {"none": (True, True, True), "fingers": (True, False, True),
+                           "grasped": (True, False, False)}.items():
+            env.cfg = replace(before, reward=RewardConfig(finger_target="goal_point", progress_gate=gate))
+            got = [env._reward_terms(s, s, env._status(s))["progress_term"] for s in (held, loose, far)]
+            assert got == pytest.approx([progress if p else 0.0 for p in pays]), gate
+    finally:
+        env.cfg = before

@@ -16,7 +16,7 @@ Physics 0.004 s, 5 substeps per action (50 Hz). The episode is truncated after `
 actions and never terminates early (as DexArt); success is reported, not ended on.
 
 ``info`` on every step: each reward term (``r_finger``, ``r_palm``, ``r_in``, ``progress_term``,
-``grasp_bonus``, ``completion_bonus``, ``r_co``, ``palm_motion``, ``arm_qvel``, ``r_robot``, ``arm_collisions``,
+``grasp_bonus``, ``palm_bonus``, ``completion_bonus``, ``r_co``, ``palm_motion``, ``arm_qvel``, ``r_robot``, ``arm_collisions``,
 ``r_en``, ``r_re``, ``reward``), ``success`` (now), ``success_ever`` (at any step so far),
 ``progress``, ``grasped``, ``finger_groups``, ``palm_contact``, ``lift_m``, ``instance``,
 ``placement_seed`` and ``sim_unstable``; ``point_labels`` with ``info_labels=True``.
@@ -69,7 +69,8 @@ from stages.sim.world import (
 logger = logging.getLogger(__name__)
 
 REWARD_TERMS: tuple[str, ...] = (
-    "r_finger", "r_palm", "r_in", "progress_term", "grasp_bonus", "completion_bonus", "r_co",
+    "r_finger", "r_palm", "r_in", "progress_term", "grasp_bonus", "palm_bonus", "completion_bonus",
+    "r_co",
     "palm_motion", "arm_qvel", "r_robot", "r_en", "r_re", "reward",
 )
 STATE_DIM = 32
@@ -368,13 +369,18 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         r_palm = -min(_rotation_angle(palm_turn @ part_turn.T), rc.palm_gamma)
         r_in = r_finger + r_palm
 
-        progress_term = self.task_progress(status)
+        progress = self.task_progress(status)
+        held = {"none": True, "grasped": status["grasped"],
+                "fingers": status["finger_groups"] >= self.rules.grasp.min_finger_groups}
+        progress_term = progress if held[rc.progress_gate] else 0.0
         completion_bonus = (rc.completion_delta * (self.cfg.horizon - self.t)
                             if status["success"] else 0.0)
         grasp_bonus = rc.grasp_bonus if status["grasped"] else 0.0
         if rc.grasp_bonus_scale == "progress":
-            grasp_bonus *= progress_term
-        r_co = progress_term + grasp_bonus + completion_bonus
+            grasp_bonus *= progress
+        palm_bonus = (rc.palm_bonus * progress
+                      if status["palm_contact"] and self.rules.grasp.needs_palm else 0.0)
+        r_co = progress_term + grasp_bonus + palm_bonus + completion_bonus
 
         motion = np.concatenate([hand.palm_pos - prev.hand.palm_pos,
                                  _rotation_vector(hand.palm_rot @ prev.hand.palm_rot.T)])
@@ -386,7 +392,7 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         reward = rc.alpha * r_in + rc.beta * r_co + rc.eta * r_re
         return {
             "r_finger": r_finger, "r_palm": r_palm, "r_in": r_in,
-            "progress_term": progress_term, "grasp_bonus": grasp_bonus,
+            "progress_term": progress_term, "grasp_bonus": grasp_bonus, "palm_bonus": palm_bonus,
             "completion_bonus": completion_bonus, "r_co": r_co,
             "palm_motion": palm_motion, "arm_qvel": arm_qvel_norm, "r_robot": r_robot,
             "r_en": r_en, "r_re": r_re, "reward": reward,

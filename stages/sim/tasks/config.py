@@ -10,6 +10,7 @@ The reward is the paper's (§Method, Reinforcement Learning)::
     r_finger = sum over fingertips i of min(-|X_i - X_object|, lambda)
     r_palm   = -min(angle(Y_palm, Y_object), gamma)
     r_co  = Progress(task) + delta * IsCompletion * (H_s - H_c)  [+ grasp_bonus * IsGrasped]
+                                                              [+ palm_bonus * IsPalmOn * Progress]
     r_re  = r_robot + r_en
     r_robot = -(|G_{t+1,palm} - G_{t,palm}| + q_vel)
     r_en    = -sum over arm links j of IsCollision(j, object)
@@ -37,6 +38,13 @@ How the text is read where it leaves room:
   groups and, for laptop and faucet, the palm on it). Success needs that rule; without the
   term nothing but the rare success itself rewards the palm's contact, and trained laptop
   policies opened the lid fully with two or three finger groups on it and the palm off.
+* ``palm_bonus * IsPalmOn * Progress(task)`` (ours, 0 by default): where success needs the
+  palm on the part (laptop, faucet), a reward per step while the palm link touches the
+  functional part, in proportion to progress (so pressing the palm on a closed lid pays
+  nothing); it rewards the one condition of "grasped" that those policies missed.
+* ``progress_gate`` (ours, "none" by default, the paper's): r_co's ``Progress(task)`` is paid
+  only while the hand holds the part ("fingers": the grasp rule's number of finger groups on
+  it; "grasped": the whole rule); the bonuses below use the ungated progress.
 * ``Progress(task)``: the object's progress (0 at the start state, 1 done); for the bucket,
   whose success also needs the base lifted, the mean of the handle's progress and the lift's
   share of the required lift (capped at 1), so that lifting is rewarded before it succeeds.
@@ -62,6 +70,7 @@ HAND_ACTIONS: tuple[str, ...] = ("absolute", "relative")
 GRASP_STARTS: tuple[str, ...] = ("teleport", "execute")
 FINGER_TARGETS: tuple[str, ...] = ("goal_point", "part_surface")
 GRASP_BONUS_SCALES: tuple[str, ...] = ("flat", "progress")
+PROGRESS_GATES: tuple[str, ...] = ("none", "fingers", "grasped")
 # Fingertips farther than this from the functional part count as this far (part_surface).
 FINGER_SURFACE_MAX_M = 0.5
 
@@ -90,6 +99,16 @@ class RewardConfig:
     # r_finger (ours; the fingertips' is 1). Executed laptop grasps start with the palm 5-10 cm
     # off the lid, and at weight 1 the pull to close that is a few hundredths of the reward.
     palm_weight: float = 1.0
+    # Per step while the palm touches the functional part, times Progress(task) (ours), >= 0;
+    # only where success needs the palm on the part (laptop, faucet). Laptop policies opened
+    # the lid with the fingertips and the palm 0-3 cm off it, where palm_weight's term is at
+    # its lambda ceiling and says nothing more.
+    palm_bonus: float = 0.0
+    # When r_co's Progress(task) pays (ours; "none" is the paper's: always): "fingers", only
+    # while at least the task's grasp rule's number of finger groups touch the functional part;
+    # "grasped", only while the whole grasp rule holds. Laptop policies flicked the lid open
+    # in about 20 steps and let go: an open lid paid its progress without a hand on it.
+    progress_gate: str = "none"
     palm_motion_weight: float = 1.0  # weight of |G_{t+1} - G_t| in r_robot (the paper's 1)
     arm_qvel_weight: float = 1.0  # weight of q_vel in r_robot (the paper's 1)
     collision_weight: float = 1.0  # weight of each colliding arm link in r_en (the paper's 1)
@@ -100,17 +119,19 @@ class RewardConfig:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if f.name not in ("finger_target", "grasp_bonus_scale"):
+            if f.name not in ("finger_target", "grasp_bonus_scale", "progress_gate"):
                 check_range(f"reward.{f.name}", getattr(self, f.name))
         check_choice("finger_target", self.finger_target, FINGER_TARGETS)
         check_choice("grasp_bonus_scale", self.grasp_bonus_scale, GRASP_BONUS_SCALES)
+        check_choice("progress_gate", self.progress_gate, PROGRESS_GATES)
         if self.finger_lambda > 0:
             raise ConfigError(f"finger_lambda must be <= 0 (a ceiling on -distance), got "
                               f"{self.finger_lambda}")
         if self.palm_weight < 0:
             raise ConfigError(f"palm_weight must be >= 0, got {self.palm_weight}")
-        if self.grasp_bonus < 0:
-            raise ConfigError(f"grasp_bonus must be >= 0, got {self.grasp_bonus}")
+        for name in ("grasp_bonus", "palm_bonus"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.palm_gamma <= 0:
             raise ConfigError(f"palm_gamma must be > 0 (a cap in rad), got {self.palm_gamma}")
 
