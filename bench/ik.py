@@ -20,24 +20,11 @@ import time
 import numpy as np
 import torch
 
-from stages.grasping.ik import ArmIK
+from stages.grasping.ik import ArmIK, rotation_errors
 from stages.sim.bullet import p
-from stages.sim.robots.kinematics import ARM_LOWER, ARM_UPPER, PALM_CENTER_LINK
+from stages.sim.robots.kinematics import ARM_LOWER, ARM_UPPER
 from stages.sim.robots.xarm_allegro import Robot
 from stages.solve_ik import SolveIKConfig
-
-
-def palm_poses(robot: Robot, arm_qpos: np.ndarray) -> np.ndarray:
-    poses = []
-    for q in arm_qpos:
-        robot.reset_joints(np.concatenate([q, np.zeros(16)]))
-        poses.append(robot.link_pose(PALM_CENTER_LINK))
-    return np.stack(poses)
-
-
-def rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    cos = (np.trace(np.swapaxes(a[:, :3, :3], 1, 2) @ b[:, :3, :3], axis1=1, axis2=2) - 1) / 2
-    return np.arccos(np.clip(cos, -1.0, 1.0))
 
 
 def main() -> None:
@@ -49,7 +36,7 @@ def main() -> None:
     client = p.connect(p.DIRECT)
     robot = Robot.load(client, base_pos=(-0.5, 0.0, 0.3))
     rng = np.random.default_rng(args.seed)
-    targets = palm_poses(robot, rng.uniform(ARM_LOWER, ARM_UPPER, size=(args.n, 6)))
+    targets = robot.palm_poses(rng.uniform(ARM_LOWER, ARM_UPPER, size=(args.n, 6)))
     stage = SolveIKConfig.__dataclass_fields__
     solvers = {
         "full (8 x 8)": ArmIK(),
@@ -64,9 +51,9 @@ def main() -> None:
         result = ik.solve(targets)
         seconds = time.perf_counter() - t0
         ok = result.success
-        reached = palm_poses(robot, result.qpos[ok])
+        reached = robot.palm_poses(result.qpos[ok])
         pos = np.linalg.norm(reached[:, :3, 3] - targets[ok, :3, 3], axis=1)
-        rot = np.degrees(rotation_angle(reached, targets[ok]))
+        rot = np.degrees(rotation_errors(reached, targets[ok]))
         print(f"{name:32s} {int(ok.sum()):5d}/{args.n} {100 * ok.mean():5.1f}% "
               f"{1000 * pos.max():11.4f} {rot.max():12.5f} {1000 * seconds / args.n:10.2f}")
     p.disconnect(client)

@@ -195,10 +195,15 @@ class ArmIK:
             reached = self.forward(qpos[ok])
             goal = np.asarray(targets, dtype=np.float64)[ok]
             position[ok] = np.linalg.norm(reached[:, :3, 3] - goal[:, :3, 3], axis=1)
-            residual = np.einsum("nji,njk->nik", reached[:, :3, :3], goal[:, :3, :3])
-            # The rotation vector's length; arccos of the trace loses precision near zero.
-            rotation[ok] = Rotation.from_matrix(residual).magnitude()
+            rotation[ok] = rotation_errors(reached, goal)
         return position, rotation
+
+
+def rotation_errors(a: NDArray[np.floating], b: NDArray[np.floating]) -> NDArray[np.float64]:
+    """(n,) angle (rad) between the rotations of (n, 4, 4) or (n, 3, 3) poses ``a`` and ``b``."""
+    residual = np.einsum("nji,njk->nik", np.asarray(a)[:, :3, :3], np.asarray(b)[:, :3, :3])
+    # The rotation vector's length; arccos of the trace loses precision near zero.
+    return Rotation.from_matrix(residual).magnitude()
 
 
 @dataclass(frozen=True)

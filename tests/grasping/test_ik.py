@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from stages.grasping.ik import ArmIK, solve_first_reachable
-from stages.sim.robots.kinematics import ARM_LOWER, ARM_UPPER, PALM_CENTER_LINK
+from stages.grasping.ik import ArmIK, rotation_errors, solve_first_reachable
+from stages.sim.robots.kinematics import ARM_LOWER, ARM_UPPER
 
 torch.set_num_threads(1)
 
@@ -31,33 +31,20 @@ def robot():
     p.disconnect(client)
 
 
-def pybullet_palm_poses(robot, arm_qpos: np.ndarray) -> np.ndarray:
-    poses = []
-    for q in arm_qpos:
-        robot.reset_joints(np.concatenate([q, np.zeros(16)]))
-        poses.append(robot.link_pose(PALM_CENTER_LINK))
-    return np.stack(poses)
-
-
-def rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    cos = (np.trace(np.swapaxes(a[:, :3, :3], 1, 2) @ b[:, :3, :3], axis1=1, axis2=2) - 1) / 2
-    return np.arccos(np.clip(cos, -1.0, 1.0))
-
-
 def test_solves_reachable_targets_verified_in_pybullet(ik, robot):
     # Targets: random arm configurations within the limits, through pybullet's forward kinematics
     # (not the solver's own model); the solver starts from its seeds, never from these.
     rng = np.random.default_rng(2024)
     truth = rng.uniform(ARM_LOWER, ARM_UPPER, size=(200, 6))
-    targets = pybullet_palm_poses(robot, truth)
+    targets = robot.palm_poses(truth)
     result = ik.solve(targets)
     assert result.success.mean() >= 0.99
     solved = result.qpos[result.success]
     assert np.all((solved >= ARM_LOWER - 1e-9) & (solved <= ARM_UPPER + 1e-9))
-    reached = pybullet_palm_poses(robot, solved)
+    reached = robot.palm_poses(solved)
     goal = targets[result.success]
     position_error = np.linalg.norm(reached[:, :3, 3] - goal[:, :3, 3], axis=1)
-    rotation_error = rotation_angle(reached, goal)
+    rotation_error = rotation_errors(reached, goal)
     assert position_error.max() < 1e-3
     assert np.degrees(rotation_error.max()) < 0.5
     # The reported errors are those of the solution.

@@ -326,6 +326,15 @@ class Robot:
         """(4, 4) pose of a link's URDF frame in the robot base frame."""
         return self._to_base(self.link_pose_world(link))
 
+    def palm_poses(self, arm_qpos: np.ndarray) -> np.ndarray:
+        """(n, 4, 4) ``palm_center`` poses in the base frame by pybullet's forward kinematics,
+        for n arm configurations (the hand at zero); leaves the robot at the last of them."""
+        poses = []
+        for q in np.asarray(arm_qpos, dtype=np.float64):
+            self.reset_joints(np.concatenate([q, np.zeros(len(self.joint_indices) - len(q))]))
+            poses.append(self.link_pose(self.palm_center_link))
+        return np.stack(poses)
+
     def link_velocity(self, link: int | str) -> tuple[np.ndarray, np.ndarray]:
         """Linear (m/s) and angular (rad/s) velocity of a link, world axes.
 
