@@ -209,3 +209,17 @@ def test_progress_gate_pays_progress_only_while_the_hand_holds_the_part(env):
             assert got == pytest.approx([progress if p else 0.0 for p in pays]), gate
     finally:
         env.cfg = before
+
+
+@pytest.mark.parametrize("field, value, says", [
+    ("finger_lambda", 0.1, "reward.finger_lambda must be <= 0"),
+    ("palm_gamma", 0.0, "reward.palm_gamma must be > 0"),
+    ("palm_bonus", -0.5, "reward.palm_bonus must be >= 0"),
+    ("alpha", float("nan"), "reward.alpha must be a finite number"),
+    ("progress_gate", "always", "progress_gate"),
+])
+def test_reward_config_rejects_out_of_range_coefficients(field, value, says):
+    from stages.core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=says):
+        RewardConfig(**{field: value})

@@ -118,22 +118,16 @@ class RewardConfig:
     finger_target: str = "goal_point"
 
     def __post_init__(self) -> None:
+        # Every coefficient is a weight or bonus >= 0, but lambda (a ceiling on -distance, <= 0)
+        # and gamma (a cap in rad, > 0).
+        bounds = {"finger_lambda": {"high": 0.0}, "palm_gamma": {"low": 0.0, "low_open": True}}
         for f in fields(self):
             if f.name not in ("finger_target", "grasp_bonus_scale", "progress_gate"):
-                check_range(f"reward.{f.name}", getattr(self, f.name))
+                check_range(f"reward.{f.name}", getattr(self, f.name),
+                            **bounds.get(f.name, {"low": 0.0}))
         check_choice("finger_target", self.finger_target, FINGER_TARGETS)
         check_choice("grasp_bonus_scale", self.grasp_bonus_scale, GRASP_BONUS_SCALES)
         check_choice("progress_gate", self.progress_gate, PROGRESS_GATES)
-        if self.finger_lambda > 0:
-            raise ConfigError(f"finger_lambda must be <= 0 (a ceiling on -distance), got "
-                              f"{self.finger_lambda}")
-        if self.palm_weight < 0:
-            raise ConfigError(f"palm_weight must be >= 0, got {self.palm_weight}")
-        for name in ("grasp_bonus", "palm_bonus"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.palm_gamma <= 0:
-            raise ConfigError(f"palm_gamma must be > 0 (a cap in rad), got {self.palm_gamma}")
 
 
 @dataclass(frozen=True)
