@@ -257,6 +257,17 @@ def test_partnet_folder_defaults_match_the_generated_instance(catalogue, partnet
         assert obj.joint_position() == pytest.approx(inst.start_q)
 
 
+def test_pybullet_warnings_about_a_urdf_go_to_stderr_not_stdout(partnet_dir, world, capfd) -> None:
+    """PartNet-Mobility's root link has no <inertial>: pybullet's C code warns about it, and
+    the warning must not land in a stage's stdout (its own ``wrote ...`` line)."""
+    inst = list_partnet_instances(partnet_dir / "laptop", "laptop", "train")[0]
+    capfd.readouterr()
+    spawn(inst, world, _world_position(inst), inst.placement.base_yaw_rad)
+    out, err = capfd.readouterr()
+    assert out == ""
+    assert "inertial" in err.lower()
+
+
 def test_partnet_dex_json_overrides_and_errors(catalogue, partnet_dir, world, tmp_path: Path) -> None:
     made = catalogue["toilet", "train"][0]
     folder = _as_partnet(made, tmp_path / "objs" / "7", "seat")

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from stages.core.errors import SimulationError
-from stages.sim.bullet import p
+from stages.sim.bullet import p, stdout_to_stderr
 from stages.sim.objects.base import ObjectInstance
 
 # Other moving joints (a PartNet toilet's seat, a second faucet switch) are held by a motor
@@ -58,10 +58,11 @@ def spawn(instance: ObjectInstance, client: int, position_world: ArrayLike, yaw_
     """
     orientation = p.getQuaternionFromEuler((0.0, 0.0, float(yaw_rad)))
     try:
-        body = p.loadURDF(str(instance.urdf_path), basePosition=[float(v) for v in position_world],
-                          baseOrientation=orientation, useFixedBase=instance.fixed_base,
-                          globalScaling=instance.scale, flags=p.URDF_USE_INERTIA_FROM_FILE,
-                          physicsClientId=client)
+        with stdout_to_stderr():  # pybullet's warnings about the URDF are not our output
+            body = p.loadURDF(str(instance.urdf_path), basePosition=[float(v) for v in position_world],
+                              baseOrientation=orientation, useFixedBase=instance.fixed_base,
+                              globalScaling=instance.scale, flags=p.URDF_USE_INERTIA_FROM_FILE,
+                              physicsClientId=client)
     except p.error as e:
         raise SimulationError(f"pybullet cannot load {instance.urdf_path}: {e}") from e
     functional = joint_index(body, instance.functional_joint, client)
