@@ -308,3 +308,26 @@ def test_partnet_dex_json_overrides_and_errors(catalogue, partnet_dir, world, tm
     with pytest.raises(ConfigError, match="expected 0 to 0"):
         get_instance("toilet", "train", 1, objects_dir=tmp_path / "objs")
     assert generated_folder("toilet", "train", 0).name == "000"
+
+
+@pytest.mark.parametrize("arms", [2, 3, 4])
+def test_goal_point_of_a_symmetric_handle_is_at_an_arm_end_not_the_hub(arms: int) -> None:
+    """A cross (or three-spoke) handle turning about z: its far band goes round the axis, whose
+    mean is the hub; the goal point is one arm's end, and the same one every time."""
+    import trimesh
+
+    from stages.sim.objects.partnet import default_goal_point
+    from stages.sim.objects.urdf import Joint
+
+    length = 0.06
+    spokes = []
+    for k in range(arms):
+        spoke = trimesh.creation.box(extents=(length, 0.012, 0.012))
+        spoke.apply_translation((length / 2, 0.0, 0.0))
+        spoke.apply_transform(trimesh.transformations.rotation_matrix(2 * np.pi * k / arms, (0, 0, 1)))
+        spokes.append(spoke)
+    mesh = trimesh.util.concatenate(spokes)
+    joint = Joint("j", "revolute", "base", "handle", np.eye(4), np.array([0.0, 0.0, 1.0]), -3.0, 3.0)
+    goal = default_goal_point(mesh, joint)
+    assert np.linalg.norm(goal[:2]) > 0.9 * length
+    np.testing.assert_array_equal(goal, default_goal_point(mesh, joint))

@@ -125,15 +125,23 @@ def default_goal_point(mesh: trimesh.Trimesh, joint: Joint) -> np.ndarray:
 
     Surface samples within 97 % of the largest distance from the axis form the far band (a
     lid's free edge, a bail's apex, a lever's end); the sample nearest the band's mean is the
-    goal. A prismatic part gets the sample nearest its bounding-box centre.
+    goal. Where the band goes round the axis (a cross or knob handle: its mean falls near the
+    axis, the hub), only the band's samples within 45 degrees of the farthest one, around the
+    axis, count: one arm's end, the same one every time (the samples are seeded). A prismatic
+    part gets the sample nearest its bounding-box centre.
     """
     points, _ = trimesh.sample.sample_surface(mesh, GOAL_SAMPLES, seed=0)
     if joint.type == "prismatic":
         target = mesh.bounds.mean(axis=0)
     else:
-        along = points @ joint.axis
-        dist = np.linalg.norm(points - np.outer(along, joint.axis), axis=1)
-        target = points[dist >= 0.97 * dist.max()].mean(axis=0)
+        radial = points - np.outer(points @ joint.axis, joint.axis)
+        dist = np.linalg.norm(radial, axis=1)
+        band = dist >= 0.97 * dist.max()
+        target = points[band].mean(axis=0)
+        if np.linalg.norm(target - (target @ joint.axis) * joint.axis) < 0.5 * dist.max():
+            far = radial[np.argmax(dist)] / dist.max()
+            side = band & (radial @ far >= np.cos(np.pi / 4) * dist)
+            target = points[side].mean(axis=0)
     return points[np.argmin(np.linalg.norm(points - target, axis=1))]
 
 
