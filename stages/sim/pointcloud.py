@@ -186,17 +186,42 @@ def render_cloud(
     return RenderedCloud(points.astype(np.float32), lut[inverse.reshape(-1)], body, link)
 
 
-def _shape_mesh(
-    geometry: int,
-    dims: Sequence[float],
-    filename: bytes,
-    where: str,
-    mesh_files: dict[Path, trimesh.Trimesh],
-) -> trimesh.Trimesh | None:
-    """The surface of one pybullet shape in its own frame; None for unbounded shapes.
+# The surfaces of pybullet shapes, per process: an env rebuilds its world at every reset, and
+# loading the same robot and object meshes again was a third of a reset. Keyed by the shape's
+# type, dimensions and file (with the file's mtime and size, so an edited mesh is reloaded);
+# the arrays are read-only and what `_shape_mesh` would build afresh, so nothing changes.
+_SHAPES: dict[tuple, tuple[NDArray[np.float64], NDArray[np.int64]] | None] = {}
+_SHAPES_MAX = 4096
 
-    ``mesh_files`` caches loaded mesh files (unscaled) between calls.
-    """
+
+def _shape_surface(geometry: int, dims: Sequence[float], filename: bytes, where: str
+                   ) -> tuple[NDArray[np.float64], NDArray[np.int64]] | None:
+    """(vertices, faces) of one pybullet shape in its own frame (see `_shape_mesh`), cached."""
+    key: tuple = (geometry, tuple(float(d) for d in dims), filename)
+    if geometry == p.GEOM_MESH:
+        try:
+            stat = Path(filename.decode()).stat()
+            key += (stat.st_mtime_ns, stat.st_size)
+        except (OSError, ValueError):  # missing: _shape_mesh says so
+            return _surface_of(_shape_mesh(geometry, dims, filename, where))
+    if key not in _SHAPES:
+        if len(_SHAPES) >= _SHAPES_MAX:
+            _SHAPES.clear()
+        _SHAPES[key] = _surface_of(_shape_mesh(geometry, dims, filename, where))
+    return _SHAPES[key]
+
+
+def _surface_of(mesh: trimesh.Trimesh | None) -> tuple[NDArray[np.float64], NDArray[np.int64]] | None:
+    if mesh is None:
+        return None
+    vertices, faces = np.array(mesh.vertices, dtype=np.float64), np.array(mesh.faces, dtype=np.int64)
+    vertices.flags.writeable = faces.flags.writeable = False
+    return vertices, faces
+
+
+def _shape_mesh(geometry: int, dims: Sequence[float], filename: bytes, where: str
+                ) -> trimesh.Trimesh | None:
+    """The surface of one pybullet shape in its own frame; None for unbounded shapes."""
     if geometry == p.GEOM_BOX:
         return trimesh.creation.box(extents=dims[:3])
     if geometry == p.GEOM_SPHERE:
@@ -208,19 +233,15 @@ def _shape_mesh(
         return trimesh.creation.capsule(height=dims[0], radius=dims[1])
     if geometry == p.GEOM_MESH:
         path = Path(filename.decode())
-        if path not in mesh_files:
-            if not filename or not path.is_file():
-                raise SimulationError(
-                    f"cannot sample {where}: mesh file {str(path)!r} not found (pybullet reports "
-                    "mesh paths as resolved when the URDF was loaded; load URDFs by absolute path)"
-                )
-            try:
-                mesh_files[path] = trimesh.load(path, force="mesh")
-            except Exception as err:  # trimesh raises many types for unreadable files
-                raise SimulationError(
-                    f"cannot sample {where}: {path} does not load ({err})"
-                ) from err
-        mesh = mesh_files[path]
+        if not filename or not path.is_file():
+            raise SimulationError(
+                f"cannot sample {where}: mesh file {str(path)!r} not found (pybullet reports "
+                "mesh paths as resolved when the URDF was loaded; load URDFs by absolute path)"
+            )
+        try:
+            mesh = trimesh.load(path, force="mesh")
+        except Exception as err:  # trimesh raises many types for unreadable files
+            raise SimulationError(f"cannot sample {where}: {path} does not load ({err})") from err
         return trimesh.Trimesh(mesh.vertices * np.asarray(dims[:3]), mesh.faces, process=False)
     logger.debug("not sampling %s: geometry type %d is unbounded or unsupported", where, geometry)
     return None
@@ -318,9 +339,8 @@ class CloudSensor:
         self._labels_by_key: dict[tuple[int, int], int] = {}
         self._short_warned = False
         self._surfaces: list[_LinkSurface] = []
-        mesh_files: dict[Path, trimesh.Trimesh] = {}
         for order, (body, labels) in enumerate(bodies):
-            for link, triangles in self._link_triangles(body, geometry, mesh_files).items():
+            for link, triangles in self._link_triangles(body, geometry).items():
                 label = self._link_label(body, link, labels)
                 self._labels_by_key[(body, link)] = label
                 cross = np.cross(
@@ -354,9 +374,7 @@ class CloudSensor:
         """Surface samples held now, over all links."""
         return len(self._points)
 
-    def _link_triangles(
-        self, body: int, geometry: str, mesh_files: dict[Path, trimesh.Trimesh]
-    ) -> dict[int, NDArray[np.float64]]:
+    def _link_triangles(self, body: int, geometry: str) -> dict[int, NDArray[np.float64]]:
         """(F, 3, 3) surface triangles of each link of ``body``, in the link's inertial frame."""
         c = self.client
         shapes: list[tuple[int, int, tuple[float, ...], bytes, NDArray[np.float64]]] = []
@@ -378,9 +396,10 @@ class CloudSensor:
                     shapes.append((link, shape[2], shape[3], shape[4], T))
         per_link: dict[int, list[NDArray[np.float64]]] = {}
         for link, geom, dims, filename, T in shapes:
-            mesh = _shape_mesh(geom, dims, filename, f"body {body} link {link}", mesh_files)
-            if mesh is not None:
-                triangles = mesh.vertices[mesh.faces] @ T[:3, :3].T + T[:3, 3]
+            surface = _shape_surface(geom, dims, filename, f"body {body} link {link}")
+            if surface is not None:
+                vertices, faces = surface
+                triangles = vertices[faces] @ T[:3, :3].T + T[:3, 3]
                 per_link.setdefault(link, []).append(triangles)
         return {link: np.concatenate(tris) for link, tris in sorted(per_link.items())}
 

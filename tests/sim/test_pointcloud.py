@@ -14,6 +14,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from stages.core.errors import ConfigError, SimulationError
+from stages.sim import pointcloud
 from stages.sim.bullet import p
 from stages.sim.cameras import Camera, CropBox
 from stages.sim.layout import ROBOT_BASE_POS, PointLabel
@@ -346,8 +347,28 @@ def test_samples_grow_for_a_finer_camera_and_stay_deterministic(scene: Scene) ->
     twin_points, twin_labels = twin.render(_camera("initial"))
     np.testing.assert_array_equal(points, twin_points)
     np.testing.assert_array_equal(labels, twin_labels)
+    # The twin's shapes came from the process's cache; built afresh they are the same.
+    pointcloud._SHAPES.clear()
+    fresh_points, _ = CloudSensor(scene.bodies(), **kwargs).render(_camera("initial"))
+    np.testing.assert_array_equal(points, fresh_points)
     ref, _ = sparse.render_reference(_camera("initial"))
     assert np.median(_nn(points, ref)[0]) < 3e-3
+
+
+def test_shape_cache_reloads_an_edited_mesh_file(tmp_path: Path) -> None:
+    mesh = tmp_path / "part.obj"
+    tetra = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n"
+    mesh.write_text(tetra)
+    name = str(mesh).encode()
+    first, _ = pointcloud._shape_surface(p.GEOM_MESH, (1.0, 1.0, 1.0), name, "test")
+    assert pointcloud._shape_surface(p.GEOM_MESH, (1.0, 1.0, 1.0), name, "test")[0] is first
+    assert not first.flags.writeable
+    mesh.write_text(tetra.replace("v 1 0 0", "v 2.5 0 0"))
+    edited, _ = pointcloud._shape_surface(p.GEOM_MESH, (1.0, 1.0, 1.0), name, "test")
+    assert edited[:, 0].max() == pytest.approx(2.5) and first[:, 0].max() == pytest.approx(1.0)
+    # scaled by the shape's dims, as pybullet reports a scaled mesh
+    scaled, _ = pointcloud._shape_surface(p.GEOM_MESH, (2.0, 1.0, 1.0), name, "test")
+    assert scaled[:, 0].max() == pytest.approx(5.0)
 
 
 def test_camera_looking_away_sees_nothing(scene: Scene, sensor: CloudSensor) -> None:
