@@ -27,6 +27,12 @@ this machine; README "Phase two" for the runs behind each choice):
   policies opened the lid fully with the palm off it (the executed grasps start with the palm
   5-10 cm from the lid); a flat bonus was learned as "press the palm on the closed lid and hold"
   (results/choices/laptop-grasp-flat-bonus-80k), so the bonus pays in proportion to progress.
+* ``palm_bonus`` 1.0 (ours): per step with the palm on the part, times progress (laptop and
+  faucet only). The 100 k laptop policy without it flicked the lid open in about 20 steps and
+  let go (at progress > 0.9: 0.5-1.4 finger groups on the lid, the palm 3-9 cm off it); with
+  it, success on 80 TRAIN episodes 16.3 % against 7.5 % (results/choices/). ``progress_gate``
+  stays "none": gated on two finger groups, the policy held the lid and stopped opening it
+  (0 % and progress 0.12-0.21 to 50 k).
 * The pretrained backbone is loaded after SB3 builds the policy: SB3's orthogonal init would
   otherwise replace it (runs made before this fix, in results/choices/, trained without it).
 * ``pick_bf16`` off: on this machine's AVX2 CPU (no native bfloat16) the bfloat16 winner search
@@ -115,7 +121,7 @@ class RLSettings:
     grasp_bonus: float = 1.0
     grasp_bonus_scale: str = "progress"
     palm_weight: float = 5.0
-    palm_bonus: float = 0.0
+    palm_bonus: float = 1.0
     progress_gate: str = "none"
     horizon: int = 250
     solver_iterations: int = 50
