@@ -272,3 +272,20 @@ def test_max_minutes_stops_at_a_checkpoint_and_resume_refuses_other_settings(ini
     result = _train(inits, out, "--steps", "600", "--resume", "--finger-target", "goal_point")
     assert result.exit_code == 8 and "finger_target" in result.output, result.output
     assert len(result.output.strip().splitlines()) == 1
+
+
+def test_settings_of_a_run_stored_before_a_setting_existed_read_as_it_trained():
+    """A run's stored settings lack the fields added after it: they read as what it trained
+    with (no grasp or palm bonus, progress always paid), not as today's defaults."""
+    from stages.rl.config import RLSettings
+
+    now = RLSettings()
+    old = {k: v for k, v in now.to_dict().items()
+           if k not in ("grasp_bonus", "grasp_bonus_scale", "palm_weight", "palm_bonus", "progress_gate")}
+    read = RLSettings.from_dict(old)
+    assert (read.grasp_bonus, read.grasp_bonus_scale, read.palm_weight, read.palm_bonus,
+            read.progress_gate) == (0.0, "flat", 1.0, 0.0, "none")
+    assert RLSettings.from_dict(now.to_dict()) == now
+    reward = read.env_options()["reward"]
+    assert (reward.palm_bonus, reward.progress_gate) == (0.0, "none")
+    assert now.env_options()["reward"].palm_bonus == now.palm_bonus
