@@ -85,6 +85,7 @@ def _load(cfg: ReportConfig) -> list[_Run]:
     import numpy as np
 
     from stages.core.artifacts import read_artifact
+    from stages.rl.config import RLSettings
     from stages.rl.runs import read_run
 
     runs: dict[str, _Run] = {}
@@ -109,10 +110,16 @@ def _load(cfg: ReportConfig) -> list[_Run]:
             runs[run_hash].evaluation = float(ev.meta["success"])
     if not runs:
         raise ConfigError("no dex.run artifact among the inputs; pass the runs of dex train")
-    keys = sorted({k for r in runs.values() for k in r.settings})
-    differing = [k for k in keys if len({repr(r.settings.get(k)) for r in runs.values()}) > 1]
-    for r in runs.values():
-        r.variant = ", ".join(f"{k}={r.settings.get(k)}" for k in differing)
+    # A variant is what a run's settings differ in from the other runs of its task, read as it
+    # trained (a setting added after a run was stored reads as its "absent" value).
+    for task in {r.task for r in runs.values()}:
+        of_task = [r for r in runs.values() if r.task == task]
+        for r in of_task:
+            r.settings = RLSettings.from_dict(r.settings).to_dict() if r.settings else {}
+        keys = sorted({k for r in of_task for k in r.settings})
+        differing = [k for k in keys if len({repr(r.settings.get(k)) for r in of_task}) > 1]
+        for r in of_task:
+            r.variant = ", ".join(f"{k}={r.settings.get(k)}" for k in differing)
     return sorted(runs.values(), key=lambda r: (r.task, MODE_ORDER.index(r.mode), r.variant, r.seed))
 
 
