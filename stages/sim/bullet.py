@@ -16,29 +16,38 @@ import ctypes
 import os
 import sys
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
+
+_LIBC = ctypes.CDLL(None)  # for fflush: C's stdio buffers, not Python's
 
 
-def _import_quietly():
+@contextmanager
+def _fds_to(target: int, fds: tuple[int, ...]) -> Iterator[None]:
+    """Within the block, what C code writes to ``fds`` goes to the file descriptor ``target``."""
     try:
         sys.stdout.flush()
         sys.stderr.flush()
-        saved = {fd: os.dup(fd) for fd in (1, 2)}
-    except (OSError, ValueError):  # no real stdio (some embedded runners): import as is
-        import pybullet
-
-        return pybullet
-    devnull = os.open(os.devnull, os.O_WRONLY)
+        saved = {fd: os.dup(fd) for fd in fds}
+    except (OSError, ValueError):  # no real stdio (some embedded runners): leave it as is
+        yield
+        return
     try:
-        for fd in saved:
-            os.dup2(devnull, fd)
-        import pybullet
-
-        ctypes.CDLL(None).fflush(None)  # anything still in C's stdio buffers goes to /dev/null
+        for fd in fds:
+            os.dup2(target, fd)
+        yield
     finally:
+        _LIBC.fflush(None)  # what is still in C's stdio buffers goes to ``target``
         for fd, copy in saved.items():
             os.dup2(copy, fd)
             os.close(copy)
+
+
+def _import_quietly():
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        with _fds_to(devnull, (1, 2)):
+            import pybullet
+    finally:
         os.close(devnull)
     return pybullet
 
@@ -46,19 +55,7 @@ def _import_quietly():
 p = _import_quietly()
 
 
-@contextmanager
-def stdout_to_stderr() -> Iterator[None]:
-    """Within the block, what C code writes to stdout (fd 1) goes to stderr (fd 2)."""
-    try:
-        sys.stdout.flush()
-        saved = os.dup(1)
-    except (OSError, ValueError):  # no real stdout: nothing to keep clean
-        yield
-        return
-    os.dup2(2, 1)
-    try:
-        yield
-    finally:
-        ctypes.CDLL(None).fflush(None)
-        os.dup2(saved, 1)
-        os.close(saved)
+def stdout_to_stderr() -> AbstractContextManager[None]:
+    """Within the block (``with stdout_to_stderr():``), what C code writes to stdout (fd 1)
+    goes to stderr (fd 2)."""
+    return _fds_to(2, (1,))

@@ -34,6 +34,17 @@ def reset_env(task: str, **options):
         e.close()
 
 
+@contextmanager
+def rewarded(env, reward: RewardConfig):
+    """The env with ``reward`` in place of its reward config, restored afterwards."""
+    before = env.cfg
+    env.cfg = replace(before, reward=reward)
+    try:
+        yield env
+    finally:
+        env.cfg = before
+
+
 @pytest.fixture(scope="module", params=["laptop", "faucet", "toilet", "bucket"])
 def env(request):
     with reset_env(request.param) as e:
@@ -141,12 +152,11 @@ def test_r_finger_and_r_palm_against_hand_computed_values():
         assert e._reward_terms(sim2, prev, e._status(sim2))["r_palm"] == pytest.approx(-0.5)
         # scaled by the progress: the same grasped state pays grasp_bonus x progress
         rc_p = RewardConfig(finger_target="goal_point", grasp_bonus=0.25, grasp_bonus_scale="progress")
-        e.cfg = replace(e.cfg, reward=rc_p)
-        held = _state(e, progress=0.4)
-        status = e._status(held)
-        assert status["grasped"]
-        assert e._reward_terms(held, prev, status)["grasp_bonus"] == pytest.approx(0.25 * 0.4)
-        e.cfg = replace(e.cfg, reward=rc)
+        with rewarded(e, rc_p):
+            held = _state(e, progress=0.4)
+            status = e._status(held)
+            assert status["grasped"]
+            assert e._reward_terms(held, prev, status)["grasp_bonus"] == pytest.approx(0.25 * 0.4)
         # not grasped (no contact): no bonus
         sim3 = replace(sim, contacts=HandContacts(frozenset(), False, 0))
         assert e._reward_terms(sim3, prev, e._status(sim3))["grasp_bonus"] == 0.0
@@ -167,10 +177,7 @@ def test_part_surface_r_finger_weighs_the_palm_term():
 def test_palm_bonus_pays_palm_contact_times_progress_where_success_needs_the_palm(env):
     """palm_bonus x Progress(task) per step while the palm touches the functional part, on the
     tasks whose grasp rule needs the palm (laptop, faucet); nothing elsewhere or off the part."""
-    rc = RewardConfig(finger_target="goal_point", palm_bonus=0.5)
-    before = env.cfg
-    env.cfg = replace(env.cfg, reward=rc)
-    try:
+    with rewarded(env, RewardConfig(finger_target="goal_point", palm_bonus=0.5)):
         # one finger group: not "grasped", so only the palm's contact can pay
         on = _state(env, groups=frozenset({"th"}), palm=True, progress=0.6)
         off = _state(env, groups=frozenset({"th"}), palm=False, progress=0.6)
@@ -184,8 +191,6 @@ def test_palm_bonus_pays_palm_contact_times_progress_where_success_needs_the_pal
         else:
             assert term_on["palm_bonus"] == 0.0
         assert term_off["palm_bonus"] == 0.0
-    finally:
-        env.cfg = before
 
 
 def test_progress_gate_pays_progress_only_while_the_hand_holds_the_part(env):
@@ -200,15 +205,11 @@ def test_progress_gate_pays_progress_only_while_the_hand_holds_the_part(env):
                  palm_offset=1.5 * rule.palm_distance_m)  # fingers on, but not "grasped"
     progress = env.task_progress(env._status(held))
     assert progress > 0.3
-    before = env.cfg
-    try:
-        for gate, pays in {"none": (True, True, True), "fingers": (True, False, True),
-                           "grasped": (True, False, False)}.items():
-            env.cfg = replace(before, reward=RewardConfig(finger_target="goal_point", progress_gate=gate))
+    for gate, pays in {"none": (True, True, True), "fingers": (True, False, True),
+                       "grasped": (True, False, False)}.items():
+        with rewarded(env, RewardConfig(finger_target="goal_point", progress_gate=gate)):
             got = [env._reward_terms(s, s, env._status(s))["progress_term"] for s in (held, loose, far)]
-            assert got == pytest.approx([progress if p else 0.0 for p in pays]), gate
-    finally:
-        env.cfg = before
+        assert got == pytest.approx([progress if p else 0.0 for p in pays]), gate
 
 
 @pytest.mark.parametrize("field, value, says", [

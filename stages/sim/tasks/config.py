@@ -44,7 +44,7 @@ How the text is read where it leaves room:
   nothing); it rewards the one condition of "grasped" that those policies missed.
 * ``progress_gate`` (ours, "none" by default, the paper's): r_co's ``Progress(task)`` is paid
   only while the hand holds the part ("fingers": the grasp rule's number of finger groups on
-  it; "grasped": the whole rule); the bonuses below use the ungated progress.
+  it; "grasped": the whole rule); the two bonuses above use the ungated progress.
 * ``Progress(task)``: the object's progress (0 at the start state, 1 done); for the bucket,
   whose success also needs the base lifted, the mean of the handle's progress and the lift's
   share of the required lift (capped at 1), so that lifting is rewarded before it succeeds.
@@ -121,13 +121,14 @@ class RewardConfig:
         # Every coefficient is a weight or bonus >= 0, but lambda (a ceiling on -distance, <= 0)
         # and gamma (a cap in rad, > 0).
         bounds = {"finger_lambda": {"high": 0.0}, "palm_gamma": {"low": 0.0, "low_open": True}}
+        choices = {"finger_target": FINGER_TARGETS, "grasp_bonus_scale": GRASP_BONUS_SCALES,
+                   "progress_gate": PROGRESS_GATES}
         for f in fields(self):
-            if f.name not in ("finger_target", "grasp_bonus_scale", "progress_gate"):
-                check_range(f"reward.{f.name}", getattr(self, f.name),
-                            **bounds.get(f.name, {"low": 0.0}))
-        check_choice("finger_target", self.finger_target, FINGER_TARGETS)
-        check_choice("grasp_bonus_scale", self.grasp_bonus_scale, GRASP_BONUS_SCALES)
-        check_choice("progress_gate", self.progress_gate, PROGRESS_GATES)
+            value = getattr(self, f.name)
+            if f.name in choices:
+                check_choice(f.name, value, choices[f.name])
+            else:
+                check_range(f"reward.{f.name}", value, **bounds.get(f.name, {"low": 0.0}))
 
 
 @dataclass(frozen=True)
