@@ -5,18 +5,19 @@ Example:
     dex map-grasps grasps.zarr --scene scene.zarr --out dexgrasps.zarr
     dex map-grasps grasps.zarr --scene scene.zarr --out dexgrasps.zarr --table data/hand_table.zarr
 
-Reads a `dex.grasps` artifact (`dex propose-grasps`) and the `dex.scenes` artifact it was
-proposed on. Each two-finger grasp [R, t, w] becomes four dexterous grasps G = [R, t, B], one per
-hand type (power wrap, pinch, tripod, hook): palm_pose = grasp pose @ palm_in_gripper and B =
-hand_qpos of the table's bin nearest w + `--width-clearance`. Each one's pre-grasp is the hand
-shaped for a part `--pregrasp-opening` wider, backed off `--pregrasp-backoff` along the
-approach. Then, per candidate, the first failing check gives its `reject_reason`: 4 no fitted
-hand shape for the width, 3 palm out of the arm's reach, 2 hand below the table top, 1 hand
-touches the scene's whole initial cloud (python-fcl, with `--margin`), 5 the pre-grasp does;
-0 kept. The kept candidate whose palm is closest to the initial camera is `chosen` (-1 if none).
+Reads a `dex.grasps` artifact (`dex propose-grasps`) and the `dex.scenes` artifact it was proposed
+on. Each two-finger grasp [R, t, w] becomes dexterous grasps G = [R, t, B], one per hand type of
+`--hand-types` (the paper's four by default: power wrap, pinch, tripod, hook; front_pinch is ours):
+palm_pose = grasp pose @ palm_in_gripper and B = hand_qpos of the table's bin nearest w +
+`--width-clearance`. Each one's pre-grasp is the hand shaped for a part `--pregrasp-opening` wider,
+backed off `--pregrasp-backoff` along the approach. Then, per candidate, the first failing check
+gives its `reject_reason`: 4 no fitted hand shape for the width, 3 palm out of the arm's reach, 2
+hand below the table top, 1 hand touches the scene's whole initial cloud (python-fcl, with
+`--margin`), 5 the pre-grasp does; 0 kept. The kept candidate whose palm is closest to the initial
+camera is `chosen` (-1 if none).
 
-Writes a `dex.dexgrasps` artifact: per scene and candidate (padded to 4 x the most grasps of any
-scene; padding rows have hand_type, source_grasp and reject_reason -1 and NaN poses),
+Writes a `dex.dexgrasps` artifact: per scene and candidate (padded to T hand types x the most
+grasps of any scene; padding rows have hand_type, source_grasp and reject_reason -1 and NaN poses),
 `palm_pose` (the palm_center frame, robot base frame), `hand_qpos`, `hand_type`,
 `source_grasp`, `reject_reason`, `camera_distance_m`, `count`, `chosen`, and the pre-grasp's
 `pregrasp_palm_pose` and `pregrasp_hand_qpos`. Prints the reject counts and the time per scene.
@@ -52,6 +53,7 @@ class MapGraspsConfig:
     pregrasp_backoff_m: float = 0.05  # the pre-grasp palm stands this far back along the approach
     table_clearance_m: float = 0.005  # the hand keeps this far above the table top
     table_z_m: float | None = None  # table top height, robot base frame; None: from the task
+    hand_types: str = "power_wrap,pinch,tripod,hook"  # each two-finger grasp's hand types (paper's)
     overwrite: bool = False  # replace an existing artifact
 
     def __post_init__(self) -> None:
@@ -60,6 +62,7 @@ class MapGraspsConfig:
                      "pregrasp_backoff_m", "table_clearance_m"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"--{name[:-2].replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+        self.settings()  # checks the hand types
         if self.out.exists() and not self.overwrite:
             raise OutputExistsError(f"{self.out} exists; pass --overwrite to replace it")
 
@@ -68,7 +71,8 @@ class MapGraspsConfig:
         from stages.grasping.prior import MapSettings
 
         return MapSettings(self.width_clearance_m, self.pregrasp_opening_m, self.pregrasp_backoff_m,
-                           SelectionConfig(self.margin_m, self.voxel_m, self.table_clearance_m))
+                           SelectionConfig(self.margin_m, self.voxel_m, self.table_clearance_m),
+                           tuple(n.strip() for n in self.hand_types.split(",") if n.strip()))
 
 
 def _table_top_z(cfg: MapGraspsConfig, task: str | None) -> float:
@@ -104,7 +108,7 @@ def run(cfg: MapGraspsConfig) -> Path:
     table = HandTable.read(cfg.table)
     model = HandModel()
     settings = cfg.settings()
-    n_types = len(HandType)
+    n_types = len(settings.hand_types)
     n_scenes = len(points)
     width = n_types * max(1, max(len(g) for g in grasp_sets))
     palm_pose = np.full((n_scenes, width, 4, 4), np.nan)
@@ -179,7 +183,8 @@ def cli(
     pregrasp_backoff: Annotated[float, typer.Option(help="Pre-grasp backed off by, metres.")] = 0.05,
     table_clearance: Annotated[float, typer.Option(help="Hand above table top by, metres.")] = 0.005,
     table_z: Annotated[float | None, typer.Option(help="Table top z (default: from the task).")] = None,
+    hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each grasp maps to: the paper's four (default), or with front_pinch (ours).")] = "power_wrap,pinch,tripod,hook",
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing artifact.")] = False,
 ) -> None:
     run(MapGraspsConfig(grasps, scene, out, table, margin, voxel, width_clearance, pregrasp_opening,
-                        pregrasp_backoff, table_clearance, table_z, overwrite))
+                        pregrasp_backoff, table_clearance, table_z, hand_types, overwrite))

@@ -9,20 +9,25 @@ Example:
     dex plan-inits --task laptop --n 2000 --model M.zarr --shard 0/4 --out shard0.zarr
     dex plan-inits --merge shard*.zarr --out inits.zarr
 
-Placement k is instance k mod I of the split (I instances: `--instance`, repeatable, default
-all) at placement seed `--seed` + k div I, placed and captured by the initial camera as `dex
-capture-scene` does. Each goes through the whole of phase one, the steps of `dex segment` ->
-`dex propose-grasps` -> `dex map-grasps` -> `dex solve-ik` with their defaults (scene index k
-seeds the random steps, as scene k of an artifact in those stages): the functional part by the
-`--model` net (or the ground truth with `--oracle-seg`), two-finger grasps by `--proposer`,
-four dexterous grasps each, the collision check, the one closest to the camera (`--choose
-camera`, the paper's rule) or with its palm closest to the functional part's goal point
-(`--choose goal`) that the arm reaches with its links clear of the scene cloud. The goal rule
-exists because the toilet's "grasped" needs the palm within 0.1 m of the goal point, and the
-camera's choice put it 0.19-0.38 m away on 12 of 12 train scenes, where 9 of them had collision-free
-candidates within 0.1 m. Besides the grasp (`grasp_qpos`: arm by IK, hand B) each row holds its pre-grasp and
-the starts of the weaker priors: MGP (pre-grasp palm position, home palm rotation, open hand)
-and MGPR (pre-grasp palm pose, open hand). `valid` is False where no grasp was found.
+Placement k is instance k mod I of the split (I instances: `--instance`, repeatable, default all)
+at placement seed `--seed` + k div I, placed and captured by the initial camera as `dex
+capture-scene` does. Each goes through the whole of phase one, the steps of `dex segment` -> `dex
+propose-grasps` -> `dex map-grasps` -> `dex solve-ik` with their defaults (scene index k seeds the
+random steps, as scene k of an artifact in those stages): the functional part by the `--model` net
+(or the ground truth with `--oracle-seg`), two-finger grasps by `--proposer`, one dexterous grasp
+per `--hand-types` entry each (the paper's four by default; front_pinch, ours, adds the lids' grasp
+with the palm on the free edge, which the laptop's "grasped" rule needs and the paper's four never
+give there), the collision check, the one closest to the camera (`--choose camera`, the paper's
+rule) or with its palm closest to the functional part's goal point (`--choose goal`) or with its
+palm face closest to the functional part (`--choose palm`), that the arm reaches with its links
+clear of the scene cloud. The goal rule exists because the toilet's "grasped" needs the palm within
+0.1 m of the goal point, and the camera's choice put it 0.19-0.38 m away on 12 of 12 train scenes,
+where 9 of them had collision-free candidates within 0.1 m. Besides the grasp (`grasp_qpos`: arm by
+IK, hand B) each row holds its pre-grasp and the starts of the weaker priors: MGP (pre-grasp palm
+position, home palm rotation, open hand) and MGPR (pre-grasp palm pose, open hand). `valid` is
+False where no grasp was found. On 24 laptop train placements, `--hand-types
+power_wrap,pinch,tripod,hook,front_pinch --choose palm` chose the front pinch 16 times, its
+executed start with the palm 1-4 cm from the lid (the pinch's: 6-9 cm).
 
 Writes a `dex.inits` artifact keyed by (instance, placement seed), which the task environments
 read (`init_mode="grasp" | "mgp" | "mgpr"`, `inits_path=`). Placement k depends on k alone, so
@@ -57,7 +62,8 @@ class PlanInitsConfig:
     model: Path | None = None  # dex train-seg model of the task
     oracle_seg: bool = False  # the ground-truth functional part instead of a model's
     proposer: str = "antipodal"  # two-finger grasp backend
-    choose: str = "camera"  # the winning candidate: closest to the camera (paper) or to the goal
+    choose: str = "camera"  # the winning candidate: closest to the camera (paper), goal or palm
+    hand_types: str = "power_wrap,pinch,tripod,hook"  # each two-finger grasp's hand types (paper's)
     max_grasps: int = 50  # most two-finger grasps per placement
     grasp_seed: int = 0  # root seed of the proposer, the segmenter's draws and the IK seeds
     workers: int = 1  # worker processes
@@ -87,17 +93,25 @@ class PlanInitsConfig:
             from stages.sim.tasks.config import check_choice
 
             check_choice("choose", self.choose, CHOOSE_RULES)
+            from stages.grasping.hand_map import hand_types_named
+
+            hand_types_named(self.hand_type_list)
             self.spec()  # checks task, split, n and instances
         if self.out.exists() and not self.overwrite:
             raise OutputExistsError(f"{self.out} exists; pass --overwrite to replace it")
 
+    @property
+    def hand_type_list(self) -> tuple[str, ...]:
+        return tuple(n.strip() for n in self.hand_types.split(",") if n.strip())
+
     def spec(self) -> PlanSpec:
         from stages.grasping.planning import PlanSpec
-        from stages.grasping.prior import IKSettings, PriorSettings
+        from stages.grasping.prior import IKSettings, MapSettings, PriorSettings
 
         assert self.task is not None
         prior = PriorSettings(proposer=self.proposer, choose=self.choose, max_grasps=self.max_grasps,
-                              seed=self.grasp_seed, ik=IKSettings(seed=self.grasp_seed))
+                              seed=self.grasp_seed, mapping=MapSettings(hand_types=self.hand_type_list),
+                              ik=IKSettings(seed=self.grasp_seed))
         return PlanSpec(self.task, self.split, self.n, tuple(self.instances), self.seed, self.big,
                         self.model, prior)
 
@@ -107,7 +121,7 @@ def run(cfg: PlanInitsConfig) -> Path:
 
     from stages.core.artifacts import read_artifact
     from stages.datasets.parallel import Shard
-    from stages.grasping.hand_map import RejectReason
+    from stages.grasping.hand_map import HAND_TYPE_NAMES, RejectReason
     from stages.grasping.planning import merge_inits, plan_placements, write_inits
     from stages.grasping.prior import STEPS
 
@@ -137,7 +151,7 @@ def run(cfg: PlanInitsConfig) -> Path:
     typer.echo(
         f"wrote {cfg.out}: {m['task']} {m['split']}, placements {start}..{stop - 1} of {m['n']}; "
         f"grasp planned for {valid}/{n_rows} ({valid / max(n_rows, 1):.1%}); hand types "
-        f"{dict(zip(('wrap', 'pinch', 'tripod', 'hook'), m['hand_type_counts'], strict=True))}; "
+        f"{dict(zip(HAND_TYPE_NAMES, m['hand_type_counts'], strict=False))}; "
         f"candidates rejected: {reject_text or 'n/a'}; reachable but the arm touched the scene: "
         f"{m.get('arm_collisions', 'n/a')}{timing}"
     )
@@ -156,7 +170,8 @@ def cli(
     model: Annotated[Path | None, typer.Option(help="dex.model from dex train-seg.")] = None,
     oracle_seg: Annotated[bool, typer.Option("--oracle-seg", help="Ground-truth functional part.")] = False,
     proposer: Annotated[str, typer.Option(help="Two-finger grasp backend.")] = "antipodal",
-    choose: Annotated[str, typer.Option(help="Winning grasp: camera (closest to it, the paper's) or goal (palm closest to the goal point).")] = "camera",
+    choose: Annotated[str, typer.Option(help="Winning grasp: camera (closest to it, the paper's), goal (palm closest to the goal point) or palm (palm face closest to the functional part).")] = "camera",
+    hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each two-finger grasp maps to: the paper's four (default), or with front_pinch (ours: the palm on a lid's edge, fingers under it).")] = "power_wrap,pinch,tripod,hook",
     max_grasps: Annotated[int, typer.Option(help="Most two-finger grasps per placement.")] = 50,
     grasp_seed: Annotated[int, typer.Option(help="Root seed of proposer, segmenter and IK.")] = 0,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 1,
@@ -168,5 +183,5 @@ def cli(
 
     run(PlanInitsConfig(out=out, task=task, split=split, n=n, instances=list(instance or []),
                         seed=seed, big=big, model=model, oracle_seg=oracle_seg, proposer=proposer,
-                        choose=choose, max_grasps=max_grasps, grasp_seed=grasp_seed, workers=workers, shard=shard,
+                        choose=choose, hand_types=hand_types, max_grasps=max_grasps, grasp_seed=grasp_seed, workers=workers, shard=shard,
                         merge=merge_paths(shards, merge, "plan-inits"), overwrite=overwrite))

@@ -25,6 +25,13 @@ The hand types (a jaw is the plane y = +w/2 or y = -w/2 of the gripper frame):
         approach (palm z = gripper x); index, middle and ring reach past the part and curl back
         so their tips press on the +y jaw; the thumb lies folded out of the way. Opposition is
         palm face against fingertips.
+    FRONT_PINCH (4, ours, not one of the paper's four): palm as POWER_WRAP, its face on the
+        part's near face but raised so that the knuckles are level with the +y jaw; index,
+        middle and ring bent about 90 degrees at the knuckle reach in along the +y jaw (under a
+        lid's free edge), the thumb on the -y jaw (on top). The lids' grasp of the scripted
+        controllers (``stages.sim.tasks.scripted``), with the palm touching the part, which the
+        laptop's "grasped" rule needs. The paper's four are the default types of
+        ``map_to_hand_types``; this one is used where ``types`` names it.
 
 A fingertip's contact is its capsule surface: the tip link origin sits ``FINGERTIP_RADIUS_M``
 outside the jaw. The two-finger grasp's y axis has no preferred sign but the hand has, so
@@ -103,6 +110,22 @@ class HandType(IntEnum):
     PINCH = 1
     TRIPOD = 2
     HOOK = 3
+    FRONT_PINCH = 4
+
+
+# The paper's four shapes: the types every two-finger grasp maps to unless told otherwise.
+PAPER_HAND_TYPES: tuple[HandType, ...] = (HandType.POWER_WRAP, HandType.PINCH, HandType.TRIPOD,
+                                          HandType.HOOK)
+HAND_TYPE_NAMES: tuple[str, ...] = tuple(t.name.lower() for t in HandType)
+
+
+def hand_types_named(names: tuple[str, ...] | list[str]) -> tuple[HandType, ...]:
+    """The hand types of ``names`` (``HAND_TYPE_NAMES``), in the order given, each once."""
+    unknown = [n for n in names if n not in HAND_TYPE_NAMES]
+    if unknown or not names or len(set(names)) != len(names):
+        raise ConfigError(f"hand types must be distinct names from {', '.join(HAND_TYPE_NAMES)}, "
+                          f"got {', '.join(names) or 'none'}")
+    return tuple(HandType[n.upper()] for n in names)
 
 
 _TUCKED = (0.0, 1.45, 1.55, 1.4)  # a finger curled into the palm, out of the way
@@ -119,8 +142,10 @@ class HandTypeSpec:
             refines them.
         nominal_qpos: 16 joint angles the fit starts from and is pulled toward.
         idle_fingers: fingers not in contact, held near their nominal posture.
-        palm_on_part: pull the palm face's centre onto the middle of the part's near face
-            (x = -JAW_DEPTH_M, y = 0).
+        palm_on_part: pull the palm face's centre onto the part's near face (x = -JAW_DEPTH_M)
+            and, unless ``palm_free_height``, onto its middle (y = 0).
+        palm_free_height: with ``palm_on_part``, the contacts alone set the palm's height along
+            the closing axis.
         tip_depth_m: the range along the approach the contact tips must lie in: level with the
             grasp centre, or over the far half of the jaws for a wrap or hook round the part.
         palm_max_x_m: how far along the approach the palm centre may go (the palm stays behind).
@@ -134,6 +159,7 @@ class HandTypeSpec:
     nominal_qpos: tuple[float, ...]
     idle_fingers: tuple[str, ...] = ()
     palm_on_part: bool = False
+    palm_free_height: bool = False
     tip_depth_m: tuple[float, float] = (0.0, 0.0)
     opposition_slack_m: float = 0.0
     palm_max_x_m: float = -(JAW_DEPTH_M + PALM_FACE_X_M)
@@ -180,6 +206,19 @@ HAND_TYPES: dict[HandType, HandTypeSpec] = {
         tip_depth_m=(0.0, JAW_DEPTH_M),
         opposition_slack_m=0.02,
         palm_max_x_m=0.0,
+    ),
+    HandType.FRONT_PINCH: HandTypeSpec(
+        plus_jaw=("ff", "mf", "rf"),
+        minus_jaw=("th",),
+        palm_axes=_FACING_APPROACH,
+        nominal_qpos=(0.0, 1.2, 0.0, 0.0) * 3 + (1.2, 0.3, 0.6, 0.6),
+        palm_on_part=True,
+        palm_free_height=True,
+        # The tips reach at most 6 cm past the palm face: deeper, the fingers hit the laptop's
+        # base under the lid (on 24 train laptops a kept front pinch 16 times, against 11 with
+        # 10 cm and the fingers bent 90 degrees).
+        tip_depth_m=(0.0, 0.06),
+        opposition_slack_m=0.03,
     ),
 }
 
@@ -405,7 +444,8 @@ class _HandFit:
         if self.spec.palm_on_part:
             face = rot[:, :, 0] * PALM_FACE_X_M + position
             target = torch.tensor([-JAW_DEPTH_M, 0.0], dtype=face.dtype)
-            loss = loss + self.W_PALM_ON_PART * (mm * (face[:, :2] - target)).pow(2).sum(1)
+            axes = 1 if self.spec.palm_free_height else 2
+            loss = loss + self.W_PALM_ON_PART * (mm * (face[:, :axes] - target[:axes])).pow(2).sum(1)
         penetration = torch.stack(
             [gap_pen.max(1).values, palm_pen.max(1).values, self_pen.flatten(1).max(1).values], dim=1
         ).max(1).values
@@ -526,9 +566,10 @@ def canonical_grasp_frames(rotation: NDArray[np.floating], translation: NDArray[
 
 @dataclass(frozen=True)
 class DexterousGrasps:
-    """Each two-finger grasp's four dexterous grasps G = [R, t, B], grasp-major.
+    """Each two-finger grasp's dexterous grasps G = [R, t, B], one per hand type, grasp-major.
 
-    Candidate ``k`` is hand type ``k % 4`` of two-finger grasp ``k // 4``. Poses are of the palm
+    With T hand types (the paper's four by default), candidate ``k`` is the ``k % T``-th type of
+    two-finger grasp ``k // T``. Poses are of the palm
     frame (``PALM_CENTER_LINK``) in the frame the grasps were given in (the robot base frame).
 
     Attributes:
@@ -562,8 +603,9 @@ def map_to_hand_types(
     width_clearance_m: float = 0.01,
     pregrasp_opening_m: float = 0.03,
     pregrasp_backoff_m: float = 0.05,
+    types: tuple[HandType, ...] = PAPER_HAND_TYPES,
 ) -> DexterousGrasps:
-    """f(w): every two-finger grasp to its four dexterous grasps, and each one's pre-grasp.
+    """f(w): every two-finger grasp to its dexterous grasps, and each one's pre-grasp.
 
     Args:
         grasps: G two-finger grasps (robot base frame).
@@ -572,16 +614,17 @@ def map_to_hand_types(
             start this much (half each side) off the part instead of touching it.
         pregrasp_opening_m: the pre-grasp uses the bin this much wider again (the hand open).
         pregrasp_backoff_m: the pre-grasp palm stands this far back along the approach.
+        types: the hand types each grasp maps to, in candidate order (the paper's four).
 
     Returns:
-        4 G candidates, grasp-major.
+        T G candidates, grasp-major.
     """
     frames = canonical_grasp_frames(grasps.rotation, grasps.translation)
     width = grasps.width_m.astype(np.float64) + width_clearance_m
     grasp_bin = table.bin_of(width)
     open_bin = table.bin_of(width + pregrasp_opening_m)
-    n_types = len(HandType)
-    types = np.tile(np.arange(n_types), len(grasps))
+    n_types = len(types)
+    types = np.tile(np.asarray(types, np.intp), len(grasps))
     source = np.repeat(np.arange(len(grasps)), n_types)
     bins, open_bins = grasp_bin[source], open_bin[source]
     backoff = np.eye(4)

@@ -33,7 +33,7 @@ from stages.core.progress import progress
 from stages.core.schemas import INITS
 from stages.datasets.parallel import MAX_CHUNK, check_coverage, run_jobs
 from stages.datasets.scenes import ModelSegmenter, OracleSegmenter
-from stages.grasping.hand_map import RejectReason
+from stages.grasping.hand_map import HandType, RejectReason
 from stages.grasping.prior import (
     STEPS,
     GraspPrior,
@@ -219,7 +219,7 @@ def write_inits(out: str | os.PathLike[str], plan: dict[str, Any], arrays: dict[
     meta: dict[str, Any] = {
         "task": plan["task"], "split": plan["split"], "planner": "grasp-prior", "plan": plan,
         "placement_range": list(covered), "n": plan["n"], "valid_count": int(valid.sum()),
-        "hand_type_counts": np.bincount(chosen_types, minlength=4).tolist(),
+        "hand_type_counts": np.bincount(chosen_types, minlength=len(HandType)).tolist(),
     }
     if reject_counts is not None:
         meta["reject_counts"] = {RejectReason(r).name.lower(): int(c) for r, c in enumerate(reject_counts)}

@@ -34,11 +34,14 @@ from stages.grasping.collision import ArmCloudChecker, HandModel
 from stages.grasping.grasp_array import GraspSet
 from stages.grasping.hand_map import (
     DEFAULT_TABLE_PATH,
+    PALM_FACE_X_M,
+    PAPER_HAND_TYPES,
     DexterousGrasps,
     HandTable,
     RejectReason,
     Selection,
     SelectionConfig,
+    hand_types_named,
     map_to_hand_types,
     select_grasps,
 )
@@ -58,6 +61,12 @@ class MapSettings:
     pregrasp_opening_m: float = 0.03  # the pre-grasp hand is shaped for a part this much wider
     pregrasp_backoff_m: float = 0.05  # the pre-grasp palm stands this far back along the approach
     selection: SelectionConfig = field(default_factory=SelectionConfig)
+    # The hand types each two-finger grasp maps to (``HAND_TYPE_NAMES``): the paper's four by
+    # default; "front_pinch" (ours) puts the palm on a lid's edge.
+    hand_types: tuple[str, ...] = tuple(t.name.lower() for t in PAPER_HAND_TYPES)
+
+    def __post_init__(self) -> None:
+        hand_types_named(self.hand_types)
 
 
 @dataclass(frozen=True)
@@ -73,7 +82,7 @@ class IKSettings:
     arm_margin_m: float = 0.005
 
 
-CHOOSE_RULES: tuple[str, ...] = ("camera", "goal")
+CHOOSE_RULES: tuple[str, ...] = ("camera", "goal", "palm")
 
 
 @dataclass(frozen=True)
@@ -83,7 +92,9 @@ class PriorSettings:
     proposer: str = DEFAULT_PROPOSER
     # Which collision-free candidate wins: "camera", the one closest to the initial camera (the
     # paper's rule), or "goal", the one whose palm is closest to the functional part's goal point
-    # (where the task's "grasped" rule wants the palm).
+    # (where the task's "grasped" rule wants the palm), or "palm", the one whose palm face is
+    # closest to the segmented functional part (the laptop's and faucet's "grasped" needs the
+    # palm touching it).
     choose: str = "camera"
     max_grasps: int = 50
     seed: int = 0  # root seed of the proposer and of the segmenter's sub-cloud draws
@@ -103,10 +114,22 @@ def map_scene(
 ) -> tuple[DexterousGrasps, Selection]:
     """One scene's two-finger grasps to dexterous candidates, and the verdict on each."""
     candidates = map_to_hand_types(grasps, table, settings.width_clearance_m,
-                                   settings.pregrasp_opening_m, settings.pregrasp_backoff_m)
+                                   settings.pregrasp_opening_m, settings.pregrasp_backoff_m,
+                                   hand_types_named(settings.hand_types))
     verdict = select_grasps(candidates, cloud, camera_position, table_top_z_m, model,
                             settings.selection)
     return candidates, verdict
+
+
+def palm_face_distances(palm_pose: NDArray[np.floating], points: NDArray[np.floating]
+                        ) -> NDArray[np.float64]:
+    """(K,) each palm's face centre to the nearest of ``points`` (inf when there are none)."""
+    from scipy.spatial import cKDTree
+
+    face = palm_pose[:, :3, 3] + PALM_FACE_X_M * palm_pose[:, :3, 0]
+    if len(points) == 0:
+        return np.full(len(face), np.inf)
+    return cKDTree(np.asarray(points, np.float64)).query(face)[0]
 
 
 def solve_scene(
@@ -226,6 +249,8 @@ class GraspPrior:
             if goal_point is None:
                 raise ValueError("choose='goal' needs the goal point")
             rank = np.linalg.norm(candidates.palm_pose[:, :3, 3] - np.asarray(goal_point), axis=1)
+        elif s.choose == "palm":
+            rank = palm_face_distances(candidates.palm_pose, scene.points[mask])
         else:
             rank = verdict.camera_distance_m
         result = solve_scene(self.ik, candidates.palm_pose, candidates.pregrasp_palm_pose,

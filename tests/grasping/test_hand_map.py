@@ -8,20 +8,24 @@ import numpy as np
 import pytest
 import torch
 
+from stages.core.errors import ConfigError
 from stages.grasping.collision import FINGERTIP_RADIUS_M, HandModel
 from stages.grasping.grasp_array import GraspSet, grasp_rotation
 from stages.grasping.hand_map import (
     DEFAULT_TABLE_PATH,
     FIT_TOLERANCE_M,
     HAND_TYPES,
+    JAW_DEPTH_M,
     JOINT_MARGIN_RAD,
     PALM_FACE_X_M,
+    PAPER_HAND_TYPES,
     HandTable,
     HandType,
     RejectReason,
     canonical_grasp_frames,
     default_widths,
     fit_hand_table,
+    hand_types_named,
     map_to_hand_types,
     select_grasps,
 )
@@ -55,15 +59,16 @@ def gripper_frame_tips(model: HandModel, table: HandTable, b: int, t: int) -> np
 
 def test_committed_table_layout(table):
     np.testing.assert_allclose(table.width_m, default_widths(8, 0.10), atol=1e-7)
-    assert table.hand_qpos.shape == (8, 4, 16) and table.palm_in_gripper.shape == (8, 4, 4, 4)
+    n = len(HandType)
+    assert table.hand_qpos.shape == (8, n, 16) and table.palm_in_gripper.shape == (8, n, 4, 4)
     assert np.all(table.hand_qpos >= HAND_LOWER + JOINT_MARGIN_RAD - 1e-6)
     assert np.all(table.hand_qpos <= HAND_UPPER - JOINT_MARGIN_RAD + 1e-6)
     rot = table.palm_in_gripper[..., :3, :3]
     np.testing.assert_allclose(rot @ np.swapaxes(rot, -1, -2), np.broadcast_to(np.eye(3), rot.shape), atol=1e-9)
     np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-9)
-    np.testing.assert_array_equal(table.palm_in_gripper[..., 3, :], np.broadcast_to([0, 0, 0, 1], (8, 4, 4)))
+    np.testing.assert_array_equal(table.palm_in_gripper[..., 3, :], np.broadcast_to([0, 0, 0, 1], (8, n, 4)))
     # Every shape but the widest hooks fits (a hook cannot curl back round a 9 cm part).
-    assert table.usable[:, : HandType.HOOK].all() and table.usable.sum() >= 30
+    assert table.usable[:, [t for t in HandType if t != HandType.HOOK]].all() and table.usable.sum() >= 38
     assert table.bin_of(np.array([0.0, 0.012, 0.045, 0.3])).tolist() == [0, 0, 3, 7]
 
 
@@ -89,6 +94,12 @@ def test_opposing_contacts_sit_on_the_jaws_at_the_bin_width(table, model):
             assert np.all((depth > near - FIT_TOLERANCE_M) & (depth < far + FIT_TOLERANCE_M))
             # The palm stays behind the grasp centre.
             assert table.palm_in_gripper[b, t, 0, 3] <= spec.palm_max_x_m + 1e-3
+            if spec.palm_on_part:  # the palm face on the part's near face
+                pose = table.palm_in_gripper[b, t]
+                face = pose[:3, :3] @ [PALM_FACE_X_M, 0, 0] + pose[:3, 3]
+                assert abs(face[0] + JAW_DEPTH_M) < 0.01, (t.name, w, face)
+                if spec.palm_free_height:  # raised toward the -y jaw, the fingers reaching down
+                    assert pose[1, 3] < -0.015, (t.name, w, pose[:3, 3])
 
 
 def test_table_entries_are_collision_free_and_agree_in_pybullet(table, model):
@@ -122,7 +133,9 @@ def test_fit_is_deterministic_and_puts_the_contacts_on_the_jaws():
     second = fit_hand_table(np.array([0.04]), iterations=60)
     np.testing.assert_array_equal(first.hand_qpos, second.hand_qpos)
     np.testing.assert_array_equal(first.palm_in_gripper, second.palm_in_gripper)
-    assert np.all(first.fit_error_m < FIT_TOLERANCE_M)
+    # The paper's four converge in 60 iterations from their nominal posture; the front pinch
+    # needs the table's 300 and the narrowest bin's start (its entries are checked above).
+    assert np.all(first.fit_error_m[:, list(PAPER_HAND_TYPES)] < FIT_TOLERANCE_M)
 
 
 def random_grasps(n: int, seed: int, centre=(0.5, 0.0, 0.2), spread=0.0) -> GraspSet:
@@ -155,7 +168,7 @@ def test_map_to_hand_types_composes_the_table(table):
     mapped = map_to_hand_types(grasps, table, width_clearance_m=0.01, pregrasp_opening_m=0.03,
                                pregrasp_backoff_m=0.05)
     assert len(mapped) == 24
-    assert mapped.hand_type.tolist() == [0, 1, 2, 3] * 6
+    assert mapped.hand_type.tolist() == [0, 1, 2, 3] * 6  # the paper's four by default
     assert mapped.source_grasp.tolist() == np.repeat(np.arange(6), 4).tolist()
     frames = canonical_grasp_frames(grasps.rotation, grasps.translation)
     for k in range(24):
@@ -170,6 +183,19 @@ def test_map_to_hand_types_composes_the_table(table):
         back = frames[g] @ table.palm_in_gripper[wide, t]
         back[:3, 3] -= 0.05 * frames[g][:3, 0]
         np.testing.assert_allclose(mapped.pregrasp_palm_pose[k], back, atol=1e-6)
+    # Other types, in the order named: the same entries of the table.
+    types = hand_types_named(["front_pinch", "pinch"])
+    chosen = map_to_hand_types(grasps, table, types=types)
+    assert chosen.hand_type.tolist() == [HandType.FRONT_PINCH, HandType.PINCH] * 6
+    pinch = np.flatnonzero(chosen.hand_type == HandType.PINCH)
+    np.testing.assert_array_equal(chosen.palm_pose[pinch], mapped.palm_pose[mapped.hand_type == HandType.PINCH])
+    np.testing.assert_array_equal(chosen.hand_qpos[0], table.hand_qpos[chosen.width_bin[0], HandType.FRONT_PINCH])
+
+
+@pytest.mark.parametrize("names", [[], ["pinch", "pinch"], ["grip"]])
+def test_hand_type_names_are_checked(names):
+    with pytest.raises(ConfigError, match="hand types must be distinct names from power_wrap"):
+        hand_types_named(names)
 
 
 def test_select_grasps_gives_each_check_its_reason(table, model):
@@ -199,9 +225,9 @@ def test_select_grasps_gives_each_check_its_reason(table, model):
     mapped = map_to_hand_types(grasps, edited)
     camera = np.array([0.9, 0.0, 0.6])
     verdict = select_grasps(mapped, cloud, camera, table_top_z_m=0.0, model=model)
-    reasons = verdict.reject_reason.reshape(len(centres), 4)
+    reasons = verdict.reject_reason.reshape(len(centres), len(PAPER_HAND_TYPES))
     for row, want in enumerate(centres):
-        others = [t for t in HandType if t != HandType.PINCH]
+        others = [t for t in PAPER_HAND_TYPES if t != HandType.PINCH]
         assert set(reasons[row, others].tolist()) == {want}, (want.name, reasons[row])
     assert set(reasons[:, HandType.PINCH].tolist()) == {RejectReason.NO_HAND_SHAPE}
     kept = np.flatnonzero(verdict.reject_reason == RejectReason.NONE)

@@ -9,7 +9,13 @@ import torch
 from stages.build_hand_table import BuildHandTableConfig, run
 from stages.core.artifacts import read_artifact
 from stages.core.errors import ConfigError, OutputExistsError
-from stages.grasping.hand_map import FIT_TOLERANCE_M, HandTable, HandType, default_widths
+from stages.grasping.hand_map import (
+    FIT_TOLERANCE_M,
+    PAPER_HAND_TYPES,
+    HandTable,
+    HandType,
+    default_widths,
+)
 from stages.sim.robots.kinematics import HAND_LOWER, HAND_UPPER
 
 torch.set_num_threads(1)
@@ -26,7 +32,7 @@ def test_round_trip(built):
     art = read_artifact(built, "dex.hand_table")
     assert art.header["stage"] == "build-hand-table"
     assert art.header["config"]["bins"] == 2
-    assert art.meta["hand_types"] == ["power_wrap", "pinch", "tripod", "hook"]
+    assert art.meta["hand_types"] == ["power_wrap", "pinch", "tripod", "hook", "front_pinch"]
     assert art.meta["palm_frame"] == "palm_center"
     assert tuple(art["fit_error_m"].metadata.dimension_names) == ("bin", "hand_type")
     table = HandTable.read(built)
@@ -35,8 +41,9 @@ def test_round_trip(built):
     assert np.all((table.hand_qpos >= HAND_LOWER) & (table.hand_qpos <= HAND_UPPER))
     rot = table.palm_in_gripper[..., :3, :3]
     np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-9)
-    # 100 iterations a stage suffice to put these bins' contacts on the jaws.
-    assert np.all(table.fit_error_m < FIT_TOLERANCE_M)
+    # 100 iterations a stage put the paper's four types' contacts on the jaws at these bins (the
+    # front pinch needs the committed table's 300 and its narrowest bin, 6 mm, to start from).
+    assert np.all(table.fit_error_m[:, list(PAPER_HAND_TYPES)] < FIT_TOLERANCE_M)
     art.verify()
 
 
@@ -61,7 +68,7 @@ def test_cli(tmp_path):
     result = CliRunner().invoke(app, ["--out", str(out), "--bins", "1", "--max-width", "0.04",
                                       "--iterations", "5"])
     assert result.exit_code == 0, result.output
-    assert "1 width bins x 4 hand types" in result.output
+    assert "1 width bins x 5 hand types" in result.output
     assert HandTable.read(out).width_m.tolist() == [pytest.approx(0.02)]
 
 

@@ -13,6 +13,7 @@ from stages.core.errors import ConfigError
 from stages.grasping.collision import HandModel
 from stages.grasping.grasp_array import GraspSet, grasp_rotation, stack_grasps
 from stages.grasping.hand_map import (
+    PAPER_HAND_TYPES,
     HandTable,
     RejectReason,
     canonical_grasp_frames,
@@ -139,7 +140,7 @@ def test_round_trip_values(inputs, mapped):
     g = sets[0]
     frames = canonical_grasp_frames(g.rotation, g.translation)
     b = table.bin_of(g.width_m[0] + 0.01)
-    np.testing.assert_allclose(palm_pose[0, :4], frames[0] @ table.palm_in_gripper[b], atol=1e-5)
+    np.testing.assert_allclose(palm_pose[0, :4], frames[0] @ table.palm_in_gripper[b, list(PAPER_HAND_TYPES)], atol=1e-5)
 
 
 def penetration(points: np.ndarray, shapes, poses: np.ndarray, margin: float) -> float:

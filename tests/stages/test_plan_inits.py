@@ -150,6 +150,7 @@ def test_environment_starts_at_the_planned_grasp(plan):
         (["--task", "laptop", "--oracle-seg", "--split", "test", "--instance", "12"], 8, "out of range"),
         (["--task", "laptop", "--oracle-seg", "--proposer", "magic"], 9, "magic"),
         (["--task", "laptop", "--oracle-seg", "--shard", "2/2"], 8, "--shard"),
+        (["--task", "laptop", "--oracle-seg", "--hand-types", "pinch,grip"], 8, "hand types must be"),
     ],
 )
 def test_bad_input_gets_a_one_line_error(tmp_path, args, code, message):
@@ -192,3 +193,32 @@ def test_choose_goal_puts_the_palm_nearer_the_goal_point(plan, tmp_path):
     assert gaps and min(gaps) >= -1e-9 and max(gaps) > 0.01, gaps
     with pytest.raises(ConfigError, match="choose"):
         PlanInitsConfig(out=tmp_path / "x.zarr", task=TASK, oracle_seg=True, choose="nearest")
+
+
+def test_front_pinch_chosen_by_palm_starts_with_the_palm_nearer_the_lid(plan, tmp_path):
+    """--hand-types with front_pinch and --choose palm: the executed start has the palm nearer
+    the lid than the paper's types and rule give (the laptop's "grasped" needs it touching)."""
+    from stages.grasping.hand_map import HandType
+    from stages.rl.config import RLSettings
+    from stages.rl.envs import env_kwargs, make_env
+
+    palm_plan = tmp_path / "palm.zarr"
+    run(PlanInitsConfig(out=palm_plan, task=TASK, split=SPLIT, n=4, instances=INSTANCES,
+                        oracle_seg=True, choose="palm",
+                        hand_types="power_wrap,pinch,tripod,hook,front_pinch"))
+    art = read_artifact(palm_plan, "dex.inits")
+    types = art.load("hand_type")[art.load("valid")]
+    assert art.meta["hand_type_counts"][HandType.FRONT_PINCH] == (types == HandType.FRONT_PINCH).sum() >= 2
+    gaps = {}
+    for name, path in (("paper", plan), ("front_pinch", palm_plan)):
+        inits = read_artifact(path, "dex.inits")
+        env = make_env(TASK, env_kwargs(TASK, SPLIT, "grasp", path, RLSettings().env_options()))
+        try:
+            gaps[name] = []
+            for k in np.flatnonzero(inits.load("valid")):
+                env.reset(options={"instance": int(inits.load("instance")[k]),
+                                   "placement_seed": int(inits.load("seed")[k])})
+                gaps[name].append(env._tip_part_distances(palm=True)[-1])
+        finally:
+            env.close()
+    assert np.mean(gaps["front_pinch"]) < np.mean(gaps["paper"]) - 0.01, gaps
