@@ -34,7 +34,7 @@ import numpy as np
 import typer
 
 from stages.core.errors import ConfigError, OutputExistsError, check_finite_fields
-from stages.grasping.hand_map import DEFAULT_TABLE_PATH
+from stages.grasping.hand_map import DEFAULT_HAND_TYPES, DEFAULT_TABLE_PATH
 
 if TYPE_CHECKING:
     from stages.grasping.prior import MapSettings
@@ -53,7 +53,7 @@ class MapGraspsConfig:
     pregrasp_backoff_m: float = 0.05  # the pre-grasp palm stands this far back along the approach
     table_clearance_m: float = 0.005  # the hand keeps this far above the table top
     table_z_m: float | None = None  # table top height, robot base frame; None: from the task
-    hand_types: str = "power_wrap,pinch,tripod,hook"  # each two-finger grasp's hand types (paper's)
+    hand_types: str = DEFAULT_HAND_TYPES  # each two-finger grasp's hand types (the paper's four)
     overwrite: bool = False  # replace an existing artifact
 
     def __post_init__(self) -> None:
@@ -67,12 +67,12 @@ class MapGraspsConfig:
             raise OutputExistsError(f"{self.out} exists; pass --overwrite to replace it")
 
     def settings(self) -> MapSettings:
-        from stages.grasping.hand_map import SelectionConfig
+        from stages.grasping.hand_map import SelectionConfig, split_hand_types
         from stages.grasping.prior import MapSettings
 
         return MapSettings(self.width_clearance_m, self.pregrasp_opening_m, self.pregrasp_backoff_m,
                            SelectionConfig(self.margin_m, self.voxel_m, self.table_clearance_m),
-                           tuple(n.strip() for n in self.hand_types.split(",") if n.strip()))
+                           split_hand_types(self.hand_types))
 
 
 def _table_top_z(cfg: MapGraspsConfig, task: str | None) -> float:
@@ -183,7 +183,7 @@ def cli(
     pregrasp_backoff: Annotated[float, typer.Option(help="Pre-grasp backed off by, metres.")] = 0.05,
     table_clearance: Annotated[float, typer.Option(help="Hand above table top by, metres.")] = 0.005,
     table_z: Annotated[float | None, typer.Option(help="Table top z (default: from the task).")] = None,
-    hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each grasp maps to: the paper's four (default), or with front_pinch (ours).")] = "power_wrap,pinch,tripod,hook",
+    hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each grasp maps to: the paper's four (default), or with front_pinch (ours).")] = DEFAULT_HAND_TYPES,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing artifact.")] = False,
 ) -> None:
     run(MapGraspsConfig(grasps, scene, out, table, margin, voxel, width_clearance, pregrasp_opening,

@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from stages.core.errors import ConfigError, InputNotFoundError, OutputExistsError
+from stages.grasping.hand_map import DEFAULT_HAND_TYPES
 from stages.sim.layout import TASKS
 
 if TYPE_CHECKING:
@@ -63,7 +64,7 @@ class PlanInitsConfig:
     oracle_seg: bool = False  # the ground-truth functional part instead of a model's
     proposer: str = "antipodal"  # two-finger grasp backend
     choose: str = "camera"  # the winning candidate: closest to the camera (paper), goal or palm
-    hand_types: str = "power_wrap,pinch,tripod,hook"  # each two-finger grasp's hand types (paper's)
+    hand_types: str = DEFAULT_HAND_TYPES  # each two-finger grasp's hand types (the paper's four)
     max_grasps: int = 50  # most two-finger grasps per placement
     grasp_seed: int = 0  # root seed of the proposer, the segmenter's draws and the IK seeds
     workers: int = 1  # worker processes
@@ -93,24 +94,18 @@ class PlanInitsConfig:
             from stages.sim.tasks.config import check_choice
 
             check_choice("choose", self.choose, CHOOSE_RULES)
-            from stages.grasping.hand_map import hand_types_named
-
-            hand_types_named(self.hand_type_list)
-            self.spec()  # checks task, split, n and instances
+            self.spec()  # checks task, split, n, instances and hand types
         if self.out.exists() and not self.overwrite:
             raise OutputExistsError(f"{self.out} exists; pass --overwrite to replace it")
 
-    @property
-    def hand_type_list(self) -> tuple[str, ...]:
-        return tuple(n.strip() for n in self.hand_types.split(",") if n.strip())
-
     def spec(self) -> PlanSpec:
+        from stages.grasping.hand_map import split_hand_types
         from stages.grasping.planning import PlanSpec
         from stages.grasping.prior import IKSettings, MapSettings, PriorSettings
 
         assert self.task is not None
         prior = PriorSettings(proposer=self.proposer, choose=self.choose, max_grasps=self.max_grasps,
-                              seed=self.grasp_seed, mapping=MapSettings(hand_types=self.hand_type_list),
+                              seed=self.grasp_seed, mapping=MapSettings(hand_types=split_hand_types(self.hand_types)),
                               ik=IKSettings(seed=self.grasp_seed))
         return PlanSpec(self.task, self.split, self.n, tuple(self.instances), self.seed, self.big,
                         self.model, prior)
@@ -171,7 +166,7 @@ def cli(
     oracle_seg: Annotated[bool, typer.Option("--oracle-seg", help="Ground-truth functional part.")] = False,
     proposer: Annotated[str, typer.Option(help="Two-finger grasp backend.")] = "antipodal",
     choose: Annotated[str, typer.Option(help="Winning grasp: camera (closest to it, the paper's), goal (palm closest to the goal point) or palm (palm face closest to the functional part).")] = "camera",
-    hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each two-finger grasp maps to: the paper's four (default), or with front_pinch (ours: the palm on a lid's edge, fingers under it).")] = "power_wrap,pinch,tripod,hook",
+    hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each two-finger grasp maps to: the paper's four (default), or with front_pinch (ours: the palm on a lid's edge, fingers under it).")] = DEFAULT_HAND_TYPES,
     max_grasps: Annotated[int, typer.Option(help="Most two-finger grasps per placement.")] = 50,
     grasp_seed: Annotated[int, typer.Option(help="Root seed of proposer, segmenter and IK.")] = 0,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 1,

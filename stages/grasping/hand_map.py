@@ -117,6 +117,13 @@ class HandType(IntEnum):
 PAPER_HAND_TYPES: tuple[HandType, ...] = (HandType.POWER_WRAP, HandType.PINCH, HandType.TRIPOD,
                                           HandType.HOOK)
 HAND_TYPE_NAMES: tuple[str, ...] = tuple(t.name.lower() for t in HandType)
+# The ``--hand-types`` default of the stages: the paper's four, comma-separated.
+DEFAULT_HAND_TYPES = ",".join(t.name.lower() for t in PAPER_HAND_TYPES)
+
+
+def split_hand_types(text: str) -> tuple[str, ...]:
+    """The names of a comma-separated ``--hand-types`` value (checked by `hand_types_named`)."""
+    return tuple(n.strip() for n in text.split(",") if n.strip())
 
 
 def hand_types_named(names: tuple[str, ...] | list[str]) -> tuple[HandType, ...]:

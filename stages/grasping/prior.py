@@ -33,9 +33,9 @@ from stages.datasets.scenes import Segmenter
 from stages.grasping.collision import ArmCloudChecker, HandModel
 from stages.grasping.grasp_array import GraspSet
 from stages.grasping.hand_map import (
+    DEFAULT_HAND_TYPES,
     DEFAULT_TABLE_PATH,
     PALM_FACE_X_M,
-    PAPER_HAND_TYPES,
     DexterousGrasps,
     HandTable,
     RejectReason,
@@ -44,6 +44,7 @@ from stages.grasping.hand_map import (
     hand_types_named,
     map_to_hand_types,
     select_grasps,
+    split_hand_types,
 )
 from stages.grasping.ik import ArmIK, GraspIK, solve_first_reachable
 from stages.grasping.proposers import DEFAULT_PROPOSER, GraspScene, get_proposer
@@ -63,7 +64,7 @@ class MapSettings:
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     # The hand types each two-finger grasp maps to (``HAND_TYPE_NAMES``): the paper's four by
     # default; "front_pinch" (ours) puts the palm on a lid's edge.
-    hand_types: tuple[str, ...] = tuple(t.name.lower() for t in PAPER_HAND_TYPES)
+    hand_types: tuple[str, ...] = split_hand_types(DEFAULT_HAND_TYPES)
 
     def __post_init__(self) -> None:
         hand_types_named(self.hand_types)
