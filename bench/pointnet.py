@@ -6,6 +6,7 @@ smallpn (per-point Linear(3, 64) -> GELU -> Linear(64, 256), max-pool) on a PPO 
 
 - plain: ``nn.Linear`` on (B, N, 3), then max (a (B, N, 256) graph; the paper's network as written)
 - gather, whole batch: the winners found without gradients over the whole minibatch at once
+- gather, blocks of 32: the same, 32 samples at a time (the block size before 2026-12-17)
 - gather, blocks: the same, ``PICK_BLOCK`` samples at a time (`stages.nets.pointnet.max_pooled`)
 - gather, blocks, bf16 pick: the winner search in bfloat16 (fast only with native bfloat16)
 
@@ -59,6 +60,7 @@ def main() -> None:
     variants = {
         "plain": step(False, False, block),
         "gather, whole batch": step(True, False, args.batch),
+        "gather, blocks of 32": step(True, False, 32),
         f"gather, blocks of {block}": step(True, False, block),
         f"gather, blocks of {block}, bf16 pick": step(True, True, block),
     }

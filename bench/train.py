@@ -1,6 +1,6 @@
 """End-to-end PPO training speed on this machine: our configuration against plain SB3 PPO.
 
-    .venv/bin/python bench/train.py [--task laptop] [--rollouts 3] [--inits INITS.zarr]
+    .venv/bin/python bench/train.py [--task laptop] [--rollouts 3] [--inits INITS.zarr] [--also n_envs=2,n_steps=1000 ...]
 
 Both run upstream stable-baselines3 PPO on the same task env (grasp start from planned inits,
 planned here with the ground-truth mask when --inits is not given) with the paper's network
@@ -13,7 +13,9 @@ batch 500, 10 epochs), in the same process, one after the other:
   in the update, the max-pool by gather (winners found without gradients, 32 samples at a time,
   float32: exact).
 
-Prints, for each, env steps/s over the timed rollouts+updates (the first rollout and update,
+``--also KEY=VALUE[,KEY=VALUE]`` adds a variant of ours with `RLSettings` fields changed (e.g.
+``n_envs=2,n_steps=1000``),
+measured after the other two. Prints, for each, env steps/s over the timed rollouts+updates (the first rollout and update,
 which include start-up, are not timed), the seconds per rollout and per update, and the ratio.
 """
 
@@ -74,6 +76,8 @@ def main() -> None:
     parser.add_argument("--task", default="laptop")
     parser.add_argument("--rollouts", type=int, default=3, help="timed rollouts+updates per config")
     parser.add_argument("--inits", type=Path, default=None)
+    parser.add_argument("--also", action="append", default=[], metavar="KEY=VALUE",
+                        help="also measure ours with this RLSettings field changed (repeatable)")
     args = parser.parse_args()
 
     from stages.rl.config import RLSettings
@@ -87,14 +91,28 @@ def main() -> None:
         inits = Path(tmp.name) / "inits.zarr"
         plan(PlanInitsConfig(out=inits, task=args.task, n=20, oracle_seg=True))
     ours = RLSettings()
-    baseline = replace(ours, n_envs=2, n_steps=1000, update_threads=2, rollout_threads=2,
-                       gather_max=False, pick_bf16=False)
+    # The paper's network and PPO settings as plain SB3 runs them (the env options are ours).
+    baseline = replace(ours, n_envs=2, n_steps=1000, batch_size=500, n_epochs=10, update_threads=2,
+                       rollout_threads=2, gather_max=False, pick_bf16=False)
+    configs = [("baseline", baseline), ("ours", ours)]
+    for change in args.also:  # "key=value[,key=value...]"
+        fields = {}
+        for pair in change.split(","):
+            key, _, value = pair.partition("=")
+            if key not in RLSettings.__dataclass_fields__ or not value:
+                parser.error(f"--also {change!r}: expected KEY=VALUE[,KEY=VALUE] with KEY an "
+                             "RLSettings field")
+            kind = type(getattr(ours, key))
+            fields[key] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
+        configs.append((f"ours, {change}", replace(ours, **fields)))
     rows = {}
-    for name, settings in (("baseline", baseline), ("ours", ours)):
+    for name, settings in configs:
         rows[name] = _measure(args.task, inits, settings, args.rollouts)
         r = rows[name]
+        ratio = "" if name == "baseline" else \
+            f"  {r['steps_per_s'] / rows['baseline']['steps_per_s']:.2f}x baseline"
         print(f"{name:9s} {r['steps_per_s']:6.1f} env steps/s  (rollout of {settings.rollout} "
-              f"steps {r['rollout_s']:.1f} s, update {r['update_s']:.1f} s)", flush=True)
+              f"steps {r['rollout_s']:.1f} s, update {r['update_s']:.1f} s){ratio}", flush=True)
     print(f"ours / baseline: {rows['ours']['steps_per_s'] / rows['baseline']['steps_per_s']:.2f}x "
           f"end to end ({args.task}, {args.rollouts} timed rollouts each, same process)")
 

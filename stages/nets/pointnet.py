@@ -64,32 +64,97 @@ class PointMLP(nn.Module):
         return self.net[:-1](x)
 
 
-# Samples per block of the winner search: a (32, 608, 256) block stays in cache, the whole
-# (500, 608, 256) minibatch (311 MB) does not (bench/pointnet.py: 1.2x the whole-batch search).
-PICK_BLOCK = 32
+# Samples per block of the max-pool without gradients and of the winner search: an (8, 608, 256)
+# block (5 MB) stays in cache; blocks of 32 (20 MB) or the whole (500, 608, 256) minibatch
+# (311 MB) do not (bench/pointnet.py).
+PICK_BLOCK = 8
+# Points per chunk of the winner search (see `_first_argmax`).
+PICK_CHUNK = 32
+
+
+def _last_dim_argmax(t: torch.Tensor) -> torch.Tensor:
+    """``t.argmax(dim=1)`` of a small (B, M, C) tensor, taken along a contiguous last axis.
+
+    torch's CPU argmax along a middle axis costs several times its argmax along the last one.
+    """
+    return t.transpose(1, 2).contiguous().argmax(dim=-1)
+
+
+def _first_argmax(f: torch.Tensor) -> torch.Tensor:
+    """``f.argmax(dim=1)`` (the first maximum) of (B, N, C) ``f`` with N a multiple of PICK_CHUNK.
+
+    In two levels, without torch's slow index-tracking max over the whole block: the largest
+    value of each chunk of ``PICK_CHUNK`` points (``amax``, no indices), the first chunk holding
+    the maximum, then the first maximum within that chunk. The same index as ``argmax``.
+    """
+    b, n, c = f.shape
+    chunks = f.view(b, n // PICK_CHUNK, PICK_CHUNK, c)
+    chunk = _last_dim_argmax(chunks.amax(dim=2))  # (B, C)
+    inner = torch.gather(chunks, 1, chunk.view(b, 1, 1, c).expand(b, 1, PICK_CHUNK, c))
+    return chunk * PICK_CHUNK + _last_dim_argmax(inner.squeeze(1))
+
+
+def _block_max(mlp: PointMLP, x: torch.Tensor, winners: bool) -> torch.Tensor:
+    """Without gradients, ``PICK_BLOCK`` samples at a time: for (B, N, D) ``x``, the max-pooled
+    features ``mlp(x).max(dim=1).values`` (B, C), or with ``winners`` each channel's winning
+    point ``mlp(x).argmax(dim=1)`` (B, C).
+
+    The last layer's bias is added after the max: one pass fewer over the (B, N, C) block and the
+    same floats (rounding ``a + b`` is monotonic in ``a``, so ``max(a) + b`` rounds to the max of
+    the sums, and the winning point is the same). For the winners, the cloud is padded to a
+    multiple of ``PICK_CHUNK`` with copies of its first point, which tie with it and so never
+    come first.
+    """
+    last: nn.Linear = mlp.net[-1]
+    weight = last.weight.t()
+    if winners and x.shape[1] % PICK_CHUNK:
+        pad = PICK_CHUNK - x.shape[1] % PICK_CHUNK
+        x = torch.cat([x, x[:, :1].expand(-1, pad, -1)], dim=1)
+    out = []
+    for block in x.split(PICK_BLOCK):
+        f = torch.matmul(mlp.hidden(block), weight)
+        out.append(_first_argmax(f) if winners else f.amax(dim=1))
+    return torch.cat(out) if winners else torch.cat(out) + last.bias
+
+
+def _at_winners(mlp: PointMLP, x: torch.Tensor, winner: torch.Tensor) -> torch.Tensor:
+    """``mlp(x)[b, winner[b, c], c]`` (B, C) with gradients, the MLP run once per distinct winner.
+
+    A cloud's C channels are won by far fewer points (about 40 of 608 for 256 channels): each
+    cloud's distinct winners are gathered into (B, U, D), U the most any cloud has (shorter
+    lists are padded with point 0, whose features nothing reads), the MLP runs on those, and
+    each channel reads its own winner's feature.
+    """
+    ordered, order = winner.sort(dim=1)
+    first = torch.ones_like(ordered, dtype=torch.bool)
+    first[:, 1:] = ordered[:, 1:] != ordered[:, :-1]
+    slot_ordered = first.cumsum(dim=1) - 1  # (B, C): each sorted winner's slot among the distinct
+    n_slots = int(slot_ordered[:, -1].max()) + 1
+    distinct = torch.zeros(winner.shape[0], n_slots, dtype=winner.dtype).scatter_(1, slot_ordered, ordered)
+    slot = torch.empty_like(winner).scatter_(1, order, slot_ordered)  # (B, C): channel c's slot
+    points = torch.gather(x, 1, distinct.unsqueeze(-1).expand(-1, -1, x.shape[-1]))  # (B, U, D)
+    return torch.gather(mlp(points), 1, slot.unsqueeze(1)).squeeze(1)
 
 
 def max_pooled(mlp: PointMLP, x: torch.Tensor, gather: bool = True,
                pick_bf16: bool = False) -> torch.Tensor:
     """``mlp(x).max(dim=1).values`` for (B, N, D) ``x``: (B, C).
 
-    Without gradients, the max is taken ``PICK_BLOCK`` samples at a time. With ``gather`` and
-    gradients on, each channel's winning point is found without gradients, ``PICK_BLOCK``
-    samples at a time, and the features are recomputed, with gradients, at the winners only: the same value and the same gradient (max-pooling routes it to the winner
-    alone), without a (B, N, C) graph. ``pick_bf16`` finds the winners with bfloat16 matmuls
-    (the value and gradient at the winners stay float32; where two points nearly tie, the
-    runner-up may be taken; only faster on CPUs with native bfloat16, not on AVX2 ones).
+    Without gradients, the max is taken ``PICK_BLOCK`` samples at a time (`_block_max`). With
+    ``gather`` and gradients on, each channel's winning point is found that way, and the
+    features are recomputed, with gradients, at the winners only (`_at_winners`): the same
+    value and the same gradient (max-pooling routes it to the winner alone), without a
+    (B, N, C) graph. ``pick_bf16`` finds the winners with bfloat16 matmuls (the value and
+    gradient at the winners stay float32; where two points nearly tie, the runner-up may be
+    taken; only faster on CPUs with native bfloat16, not on AVX2 ones).
     """
     if not torch.is_grad_enabled():
-        return torch.cat([mlp(block).max(dim=1).values for block in x.split(PICK_BLOCK)])
+        return _block_max(mlp, x, winners=False)
     if not gather:  # the network as written: a (B, N, C) graph, then the max
         return mlp(x).max(dim=1).values
     with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=pick_bf16):
-        winner = torch.cat([mlp(block).argmax(dim=1) for block in x.split(PICK_BLOCK)])  # (B, C)
-    at = torch.gather(x, 1, winner.unsqueeze(-1).expand(-1, -1, x.shape[-1]))  # (B, C, D)
-    hidden = mlp.hidden(at)  # (B, C, H): channel c's hidden features at its winning point
-    last: nn.Linear = mlp.net[-1]
-    return torch.einsum("bch,ch->bc", hidden, last.weight) + last.bias
+        winner = _block_max(mlp, x, winners=True)  # (B, C)
+    return _at_winners(mlp, x, winner)
 
 
 class SmallPointNet(nn.Module):

@@ -54,6 +54,21 @@ def test_gather_max_pool_has_the_same_value_and_gradient(dims):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
 
 
+@pytest.mark.parametrize("n_points", [1, 31, 32, 50, 608])
+def test_winner_search_finds_argmax_first_maximum(n_points):
+    """The two-level winner search picks torch's argmax (the first maximum), ties included."""
+    from stages.nets.pointnet import _block_max
+
+    torch.manual_seed(1)
+    mlp = PointMLP((3, 16, 24))
+    x = torch.randn(11, n_points, 3)
+    x[:, n_points // 2] = x[:, 0]  # a tie between two points of each cloud
+    with torch.no_grad():
+        expected = mlp(x).argmax(dim=1)
+        torch.testing.assert_close(_block_max(mlp, x, winners=True), expected, rtol=0, atol=0)
+        torch.testing.assert_close(_block_max(mlp, x, winners=False), mlp(x).max(dim=1).values)
+
+
 def test_split_head_is_the_concatenated_linear():
     net = PointNetSeg(preset("pointnet", 3))
     x = torch.randn(2, 30, 3)
