@@ -24,6 +24,10 @@ A pipeline file::
 ``${item.task}`` and ``${item.seed}``. A stage depends on another when one of its deps is (or lies
 under) one of the other's outs.
 
+``resources = {num_cpus = 2}`` is what one instance of the stage needs (default one CPU): the
+Ray executor (`stages.core.ray_executor`) runs as many ready stages at once as the cluster's
+CPUs hold; the local executor runs one stage at a time.
+
 ``pipeline.lock`` (JSON, beside the pipeline file) records for each stage that ran its command,
 param values and the content hashes of its deps and outs. A stage runs again only when one of
 those changed, an out is missing, or ``--force`` is given. Before a stage runs its old outs are
@@ -35,6 +39,7 @@ from __future__ import annotations
 import itertools
 import json
 import logging
+import math
 import os
 import re
 import shutil
@@ -54,7 +59,9 @@ log = logging.getLogger(__name__)
 LOCK_VERSION = 1
 TOP_LEVEL_FIELDS = ("pipeline", "params", "profiles", "stages")
 PIPELINE_FIELDS = ("default_profile", "lock")
-STAGE_FIELDS = ("cmd", "deps", "params", "outs", "desc", "foreach", "matrix")
+STAGE_FIELDS = ("cmd", "deps", "params", "outs", "desc", "foreach", "matrix", "resources")
+RESOURCE_FIELDS = ("num_cpus", "num_gpus")
+EXECUTORS = ("local", "ray")
 _VAR = re.compile(r"\$\{([^}]*)\}")
 _MAX_NESTING = 8
 
@@ -71,6 +78,7 @@ class Stage:
     params: dict[str, Any]  # recorded param values
     desc: str = ""
     upstream: set[str] = field(default_factory=set)
+    resources: dict[str, float] = field(default_factory=lambda: {"num_cpus": 1.0})  # a Ray task's
 
 
 @dataclass
@@ -230,6 +238,7 @@ def load_pipeline(path: str | os.PathLike[str], profile: str | None = None) -> P
                 outs=[_norm(str(o)) for o in interpolate(list(spec.get("outs", [])), sctx, where)],
                 params={k: _lookup(params, k, where) for k in param_names},
                 desc=str(interpolate(spec.get("desc", ""), sctx, where)),
+                resources=_resources(spec.get("resources", {}), sctx, where),
             )
 
     producers: dict[str, str] = {}
@@ -244,6 +253,19 @@ def load_pipeline(path: str | os.PathLike[str], profile: str | None = None) -> P
                 prod for o, prod in producers.items() if prod != s.name and (_under(d, o) or _under(o, d))
             }
     return Pipeline(p, profile, params, _toposort(stages))
+
+
+def _resources(table: Any, ctx: dict[str, Any], where: str) -> dict[str, float]:
+    _check_fields(table, RESOURCE_FIELDS, f"{where} resources")
+    out = {"num_cpus": 1.0}
+    for key, raw in table.items():
+        value = interpolate(raw, ctx, where)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
+                or value < 0 or (key == "num_cpus" and value == 0):
+            raise PipelineError(f"{where}: resources.{key} must be a finite number "
+                                f"{'> 0' if key == 'num_cpus' else '>= 0'}, got {value!r}")
+        out[key] = float(value)
+    return out
 
 
 def _toposort(stages: dict[str, Stage]) -> dict[str, Stage]:
@@ -316,11 +338,45 @@ class RunReport:
     would_run: list[tuple[str, str]] = field(default_factory=list)  # dry run: (stage, reason)
 
 
-def _stage_env() -> dict[str, str]:
-    # Stage commands call `dex`: make the interpreter's bin dir (the venv) come first on PATH.
-    env = dict(os.environ)
-    env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])
-    return env
+def stage_path() -> str:
+    """PATH for stage commands, which call `dex`: this interpreter's bin dir (the venv) first."""
+    return os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+
+
+@dataclass(eq=False)
+class _Done:
+    returncode: int
+
+
+class LocalExecutor:
+    """Runs a submitted stage's command there and then, on this machine: one stage at a time."""
+
+    def can_submit(self, n_running: int) -> bool:
+        return n_running == 0
+
+    def submit(self, stage: Stage, root: Path) -> _Done:
+        env = dict(os.environ, PATH=stage_path())
+        return _Done(subprocess.run(stage.cmd, shell=True, cwd=root, env=env).returncode)
+
+    def wait_one(self, handles: list[Any]) -> tuple[Any, int]:
+        return handles[0], handles[0].returncode
+
+    def cancel(self, handle: Any) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def make_executor(name: str, **options: Any) -> Any:
+    """The executor called ``name`` (`EXECUTORS`); ``options`` go to the Ray executor."""
+    if name == "local":
+        return LocalExecutor()
+    if name == "ray":
+        from stages.core.ray_executor import RayExecutor
+
+        return RayExecutor(**options)
+    raise UnknownNameError(f"unknown executor {name!r}; expected one of {', '.join(EXECUTORS)}")
 
 
 def run_pipeline(
@@ -330,8 +386,16 @@ def run_pipeline(
     force: bool = False,
     dry_run: bool = False,
     echo: Any = print,
+    executor: Any = None,
 ) -> RunReport:
     """Run the stale stages of ``pipeline`` in dependency order.
+
+    A stage is submitted to ``executor`` once every selected stage upstream of it has finished
+    (ran or was up to date) and it is stale. The local executor (the default) runs it there and
+    then, so stages run one at a time in the file's dependency order; the Ray executor runs
+    every ready stage at once, as far as the cluster's resources go. After a failure nothing
+    more is submitted, the stages in flight finish (their results recorded), the failed stage's
+    previous outputs come back, and its error is raised.
 
     Args:
         only: run only this stage (or fan-out group).
@@ -339,6 +403,7 @@ def run_pipeline(
         force: run the selected stages even if up to date.
         dry_run: report what would run and why; run nothing.
         echo: where progress lines go.
+        executor: a `LocalExecutor` (default) or `stages.core.ray_executor.RayExecutor`.
     """
     selected = set(pipeline.stages)
     if only:
@@ -348,41 +413,87 @@ def run_pipeline(
     root = pipeline.root
     lock = read_lock(pipeline.lock_path)
     report = RunReport()
-    pending: set[str] = set()  # dry run: stages that would run (their outs would change)
-    for stage in pipeline.stages.values():
-        if stage.name not in selected:
-            continue
-        reason = "forced" if force else why_stale(stage, lock.get(stage.name), root)
-        if reason is None and dry_run and stage.upstream & pending:
-            reason = "an upstream stage will run"
-        if reason is None:
-            report.up_to_date.append(stage.name)
-            continue
-        if dry_run:
+    if dry_run:
+        pending: set[str] = set()  # stages that would run (their outs would change)
+        for stage in pipeline.stages.values():
+            if stage.name not in selected:
+                continue
+            reason = "forced" if force else why_stale(stage, lock.get(stage.name), root)
+            if reason is None and stage.upstream & pending:
+                reason = "an upstream stage will run"
+            if reason is None:
+                report.up_to_date.append(stage.name)
+                continue
             pending.add(stage.name)
             report.would_run.append((stage.name, reason))
             echo(f"would run {stage.name} ({reason}): {stage.cmd}")
-            continue
-        missing = [d for d in stage.deps if not (root / d).exists()]
-        if missing:
-            raise InputNotFoundError(
-                f"stage {stage.name}: dependency {missing[0]} does not exist and no stage writes it"
-            )
-        echo(f"running {stage.name} ({reason}): {stage.cmd}")
-        _run_stage(stage, root)
-        lock[stage.name] = {
-            "cmd": stage.cmd,
-            "params": stage.params,
-            "deps": {d: path_hash(root / d) for d in stage.deps},
-            "outs": {o: path_hash(root / o) for o in stage.outs},
-        }
-        write_lock(pipeline.lock_path, lock)
-        report.ran.append(stage.name)
+        return report
+
+    executor = executor or LocalExecutor()
+    finished: set[str] = set()
+    running: dict[Any, tuple[Stage, list[tuple[Path, Path]]]] = {}
+    failure: Exception | None = None
+    todo = [s for s in pipeline.stages.values() if s.name in selected]  # topological order
+    try:
+        while todo or running:
+            progressed = True
+            while failure is None and progressed:  # submit what is ready; up-to-date ones unblock more
+                progressed = False
+                for stage in list(todo):
+                    if not executor.can_submit(len(running)):
+                        break
+                    if (stage.upstream & selected) - finished:
+                        continue
+                    todo.remove(stage)
+                    progressed = True
+                    reason = "forced" if force else why_stale(stage, lock.get(stage.name), root)
+                    if reason is None:
+                        report.up_to_date.append(stage.name)
+                        finished.add(stage.name)
+                        continue
+                    missing = [d for d in stage.deps if not (root / d).exists()]
+                    if missing:
+                        failure = InputNotFoundError(f"stage {stage.name}: dependency {missing[0]} "
+                                                     "does not exist and no stage writes it")
+                        break
+                    echo(f"running {stage.name} ({reason}): {stage.cmd}")
+                    backups = _set_aside(stage, root)
+                    try:
+                        handle = executor.submit(stage, root)
+                    except BaseException:
+                        _restore(backups)
+                        raise
+                    running[handle] = (stage, backups)
+            if not running:
+                break
+            handle, returncode = executor.wait_one(list(running))
+            stage, backups = running.pop(handle)
+            try:
+                _check_outputs(stage, root, returncode, backups)
+            except StageFailedError as e:
+                failure = failure or e
+                continue
+            lock[stage.name] = {
+                "cmd": stage.cmd,
+                "params": stage.params,
+                "deps": {d: path_hash(root / d) for d in stage.deps},
+                "outs": {o: path_hash(root / o) for o in stage.outs},
+            }
+            write_lock(pipeline.lock_path, lock)
+            report.ran.append(stage.name)
+            finished.add(stage.name)
+    except BaseException:  # interrupted (Ctrl-C): every stage in flight gets its previous outputs
+        for handle, (_, backups) in running.items():
+            executor.cancel(handle)
+            _restore(backups)
+        raise
+    if failure is not None:
+        raise failure
     return report
 
 
-def _run_stage(stage: Stage, root: Path) -> None:
-    """Run one stage's command; its previous outputs come back unless it wrote every out."""
+def _set_aside(stage: Stage, root: Path) -> list[tuple[Path, Path]]:
+    """Move ``stage``'s existing outputs aside (restored by `_restore` if it fails)."""
     backups: list[tuple[Path, Path]] = []
     for o in stage.outs:
         out = root / o
@@ -392,28 +503,28 @@ def _run_stage(stage: Stage, root: Path) -> None:
             backups.append((out, bak))
         else:
             out.parent.mkdir(parents=True, exist_ok=True)
+    return backups
 
-    def restore() -> None:
-        for out, bak in backups:
-            if out.is_dir():
-                shutil.rmtree(out)
-            elif out.exists():
-                out.unlink()
-            os.replace(bak, out)
 
-    try:
-        proc = subprocess.run(stage.cmd, shell=True, cwd=root, env=_stage_env())
-    except BaseException:  # interrupted (Ctrl-C): the previous outputs stay
-        restore()
-        raise
-    if proc.returncode != 0:
-        restore()
+def _restore(backups: list[tuple[Path, Path]]) -> None:
+    for out, bak in backups:
+        if out.is_dir():
+            shutil.rmtree(out)
+        elif out.exists():
+            out.unlink()
+        os.replace(bak, out)
+
+
+def _check_outputs(stage: Stage, root: Path, returncode: int, backups: list[tuple[Path, Path]]) -> None:
+    """A finished command: its previous outputs come back unless it exited 0 and wrote every out."""
+    if returncode != 0:
+        _restore(backups)
         raise StageFailedError(
-            f"stage {stage.name} failed: `{stage.cmd}` exited with status {proc.returncode}"
+            f"stage {stage.name} failed: `{stage.cmd}` exited with status {returncode}"
         )
     not_written = [o for o in stage.outs if not (root / o).exists()]
     if not_written:  # a stage that does not write its outs failed: the old ones come back
-        restore()
+        _restore(backups)
         raise StageFailedError(
             f"stage {stage.name}: `{stage.cmd}` exited 0 but did not write {not_written[0]}; "
             "the previous outputs are kept"

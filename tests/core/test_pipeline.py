@@ -221,3 +221,19 @@ def test_params_may_refer_to_the_item_and_cycles_are_caught(tmp_path):
                                             "[stages.s]\ncmd='${params.a}'\n")
     with pytest.raises(PipelineError, match="nest more than"):
         load_pipeline(tmp_path / "pipeline.toml")
+
+
+def test_resources_are_parsed_and_checked(tmp_path):
+    (tmp_path / "pipeline.toml").write_text(
+        "[params]\ncpus = 2\n[stages.a]\ncmd = 'x'\nresources = {num_cpus = '${params.cpus}'}\n"
+        "[stages.b]\ncmd = 'y'\n")
+    pipe = load_pipeline(tmp_path / "pipeline.toml")
+    assert pipe.stages["a"].resources == {"num_cpus": 2.0}
+    assert pipe.stages["b"].resources == {"num_cpus": 1.0}
+    for bad, message in (("num_cpus = 0", "resources.num_cpus must be a finite number > 0"),
+                         ("num_cpus = nan", "resources.num_cpus must be a finite number > 0"),
+                         ("num_gpus = -1", "resources.num_gpus must be a finite number >= 0"),
+                         ("cpus = 1", "unknown field 'cpus'; valid fields are num_cpus, num_gpus")):
+        (tmp_path / "pipeline.toml").write_text(f"[stages.a]\ncmd = 'x'\nresources = {{{bad}}}\n")
+        with pytest.raises(PipelineError, match=message):
+            load_pipeline(tmp_path / "pipeline.toml")

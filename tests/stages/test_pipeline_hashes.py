@@ -7,6 +7,7 @@ appended to a copy of pipeline.toml, so the stages and commands are exactly the 
 
 from __future__ import annotations
 
+import importlib.util
 import shutil
 from pathlib import Path
 
@@ -71,3 +72,23 @@ def test_every_stage_twice_gives_the_same_content(project: Path) -> None:
     again = go(project, only="capture-scene", force=True)
     assert again.ran == ["capture-scene@laptop"]
     assert go(project).ran == []
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None,
+                    reason="the 'ray' extra is not installed (pip install -e '.[ray]')")
+def test_the_ray_executor_gives_the_same_content(project: Path) -> None:
+    """The shipped pipeline end to end as Ray tasks on a local Ray of 2 CPUs: the same outputs."""
+    from stages.core.ray_executor import RayExecutor
+
+    if not (project / "pipeline.lock").exists():
+        go(project)
+    local = {o: h for entry in read_lock(project / "pipeline.lock").values() for o, h in entry["outs"].items()}
+    executor = RayExecutor(num_cpus=2)
+    try:
+        report = go(project, force=True, executor=executor)
+    finally:
+        executor.close()
+    assert len(report.ran) == len(local and read_lock(project / "pipeline.lock"))
+    remote = {o: h for entry in read_lock(project / "pipeline.lock").values() for o, h in entry["outs"].items()}
+    differ = sorted(o for o in local if local[o] != remote[o] and o not in TIMED_OUTS)
+    assert differ == [], f"outputs that differ between the local and the Ray executor: {differ}"
