@@ -88,7 +88,7 @@ def test_the_ray_executor_gives_the_same_content(project: Path) -> None:
         report = go(project, force=True, executor=executor)
     finally:
         executor.close()
-    assert len(report.ran) == len(local and read_lock(project / "pipeline.lock"))
+    assert sorted(report.ran) == sorted(read_lock(project / "pipeline.lock"))  # every stage, forced
     remote = {o: h for entry in read_lock(project / "pipeline.lock").values() for o, h in entry["outs"].items()}
     differ = sorted(o for o in local if local[o] != remote[o] and o not in TIMED_OUTS)
     assert differ == [], f"outputs that differ between the local and the Ray executor: {differ}"
