@@ -290,6 +290,14 @@ class World:
         pos, quat = p.multiplyTransforms(com, orn, *p.invertTransform(*self._base_inertial))
         return np.asarray(pos) - self.base_pos, np.asarray(quat)
 
+    def object_bottom_z(self) -> float:
+        """Height (robot frame) of the lowest point of the object's base link (its collision
+        shapes' world box): what rises when the object is lifted off the table, and stays put when
+        it is only tipped over (the base link's origin, at the bottom of the footprint, rises by
+        the object's half-width when it lies on its side)."""
+        lower, _ = p.getAABB(self.object_id, -1, physicsClientId=self.client)
+        return float(lower[2]) - float(self.base_pos[2])
+
     def set_functional_q(self, q: float) -> None:
         p.resetJointState(self.object_id, self.functional_joint, float(q), 0.0, physicsClientId=self.client)
 

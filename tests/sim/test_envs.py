@@ -385,3 +385,31 @@ def test_part_surface_finger_term_is_zero_distance_in_contact_and_the_gap_elsewh
     assert (d[:4] < 2e-3).sum() >= 2  # the closed fingers touch the lid
     assert info["r_finger"] == pytest.approx(float(np.minimum(-d, rc.finger_lambda).sum()), abs=2e-3)
     env.close()
+
+
+def test_the_bucket_lift_is_its_lowest_point_so_tipping_it_over_is_not_a_lift():
+    env = make("bucket")
+    _, info = env.reset(seed=0)
+    assert abs(info["lift_m"]) < 1e-3
+    base, world = env.unwrapped, env.unwrapped.world
+    com, quat = p.getBasePositionAndOrientation(world.object_id, physicsClientId=world.client)
+    bottom0 = p.getAABB(world.object_id, -1, physicsClientId=world.client)[0][2]
+    origin0 = base._read().object_pos[2]
+
+    def place(position, orientation):
+        p.resetBasePositionAndOrientation(world.object_id, position, orientation,
+                                          physicsClientId=world.client)
+        return base._status(base._read())
+
+    raised = place([com[0], com[1], com[2] + 0.1], quat)
+    assert raised["lift_m"] == pytest.approx(0.1, abs=1e-6)
+    # On its side with its lowest point back on the table: its origin (at the bottom of the
+    # footprint) has risen by about its radius, but the bucket is not lifted.
+    on_side = p.multiplyTransforms([0, 0, 0], p.getQuaternionFromEuler([np.pi / 2, 0, 0]),
+                                   [0, 0, 0], quat)[1]
+    place(com, on_side)
+    drop = p.getAABB(world.object_id, -1, physicsClientId=world.client)[0][2] - bottom0
+    tipped = place([com[0], com[1], com[2] - drop], on_side)
+    assert base._read().object_pos[2] - origin0 > 0.05
+    assert abs(tipped["lift_m"]) < 1e-6
+    env.close()

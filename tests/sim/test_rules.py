@@ -62,7 +62,7 @@ def _state(env, *, palm_offset: float = 0.0, groups=ALL_GROUPS, palm: bool = Tru
            progress: float | None = None, turned: float | None = None, lift: float = 0.0):
     """The env's current state with the palm ``palm_offset`` m from the goal point, these
     contacts, the functional joint at ``progress`` (or turned by ``turned`` rad) and the object
-    base raised ``lift`` m."""
+    base's lowest point raised ``lift`` m."""
     sim = env._read()
     goal = sim.part.goal_point
     hand = replace(sim.hand, palm_pos=goal + np.array([0.0, 0.0, palm_offset]))
@@ -72,10 +72,9 @@ def _state(env, *, palm_offset: float = 0.0, groups=ALL_GROUPS, palm: bool = Tru
         part = replace(part, q=_q_at(env, progress))
     if turned is not None:
         part = replace(part, q=float(inst.start_q + turned * np.sign(inst.done_q - inst.start_q)))
-    pos = sim.object_pos.copy()
-    pos[2] = env._object_z0 + lift
     contacts = HandContacts(finger_groups=frozenset(groups), palm=palm, arm_links=0)
-    return replace(sim, hand=hand, part=part, contacts=contacts, object_pos=pos)
+    return replace(sim, hand=hand, part=part, contacts=contacts,
+                   object_bottom_z=env._object_z0 + lift)
 
 
 def test_grasped_follows_the_rule_of_each_task(env):

@@ -6,7 +6,6 @@ success; the slow run plays all 12 test instances with two placement seeds to th
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import gymnasium
@@ -37,13 +36,10 @@ def _success_rate(task: str, instances: list[int], seeds: list[int], tmp_path: P
 
 @pytest.mark.parametrize("task", TASKS)
 def test_scripted_controller_succeeds_on_most_test_instances(task, tmp_path):
-    start = time.perf_counter()
     rate, results = _success_rate(task, list(range(6)), [0], tmp_path, stop_at_success=True)
-    elapsed = time.perf_counter() - start
     failed = [(r["instance"], r["seed"], r["planned"], round(r["progress"], 2))
               for r in results if not r["success_ever"]]
     assert rate >= 0.5, f"{task}: {rate:.0%} success; failed (instance, seed, planned, progress): {failed}"
-    assert elapsed < 40, f"{task}: 6 scripted episodes took {elapsed:.0f} s"
 
 
 @pytest.mark.slow

@@ -106,6 +106,7 @@ class _SimState:
     hand: HandFrames
     part: FunctionalState
     object_pos: NDArray[np.float64]  # (3,) object base link origin
+    object_bottom_z: float  # lowest point of the object's base link (the bucket's lift)
     object_linear: NDArray[np.float64]  # (3,) m/s
     object_angular: NDArray[np.float64]  # (3,) rad/s
     contacts: HandContacts
@@ -215,7 +216,7 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         self.episode = {"instance": index, "placement_seed": placement_seed,
                         "init_row": -1 if row is None else row}
         sim = self._sim = self._read()
-        self._object_z0 = float(sim.object_pos[2])
+        self._object_z0 = sim.object_bottom_z
         self._palm_R0, self._part_R0 = sim.hand.palm_rot, sim.part.link_rot
         self._success_ever = False
         obs = self._observe(sim)
@@ -293,8 +294,8 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         q, qvel = world.joint_state()
         pos, _ = world.object_pose()
         linear, angular = world.object_velocity()
-        return _SimState(q, qvel, world.hand_frames(), world.functional_state(), pos, linear,
-                         angular, world.hand_contacts())
+        return _SimState(q, qvel, world.hand_frames(), world.functional_state(), pos,
+                         world.object_bottom_z(), linear, angular, world.hand_contacts())
 
     def _observe(self, sim: _SimState) -> dict[str, NDArray[np.float32]]:
         points, labels = self.world.cloud(self.camera)
@@ -323,7 +324,9 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         grasped = bool(near and len(contacts.finger_groups) >= rules.grasp.min_finger_groups
                        and (contacts.palm or not rules.grasp.needs_palm))
         progress = float(self.world.instance.progress(sim.part.q))
-        lift_m = float(sim.object_pos[2]) - self._object_z0
+        # The base's lowest point, not its origin: a bucket tipped on its side is not lifted
+        # (its origin, at the bottom, rises by its radius; policies learned to tip it for that).
+        lift_m = sim.object_bottom_z - self._object_z0
         success = grasped or not rules.success_needs_grasp
         if rules.success_progress is not None:
             success = success and progress > rules.success_progress

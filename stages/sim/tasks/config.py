@@ -47,7 +47,11 @@ How the text is read where it leaves room:
   it; "grasped": the whole rule); the two bonuses above use the ungated progress.
 * ``Progress(task)``: the object's progress (0 at the start state, 1 done); for the bucket,
   whose success also needs the base lifted, the mean of the handle's progress and the lift's
-  share of the required lift (capped at 1), so that lifting is rewarded before it succeeds.
+  share of the required lift (capped at 1), so that lifting is rewarded before it succeeds. The
+  lift is the rise of the base link's lowest point (its collision shapes' world box), not of its
+  origin: the origin sits at the bottom of the footprint and rises by the bucket's radius when the
+  bucket is tipped on its side, which a policy (results/bucket, 120 k steps) learned to do for the
+  reward.
 * ``|G_{t+1} - G_t|``: the norm of the palm's 6-D motion over the step (translation in m and
   rotation vector in rad); ``q_vel``: the norm of the six arm joint velocities (rad/s).
 * ``IsCollision(j, object)``: arm link ``j`` (the paper's "joint meshes": ``link1`` to
@@ -149,7 +153,7 @@ class TaskRules:
     success_needs_grasp: bool
     success_progress: float | None = None  # progress above this (laptop, toilet, bucket)
     success_angle_rad: float | None = None  # functional joint turned more than this (faucet)
-    success_lift_m: float | None = None  # object base lifted more than this (bucket)
+    success_lift_m: float | None = None  # object base's lowest point lifted more than this (bucket)
 
 
 TASK_RULES: dict[str, TaskRules] = {
