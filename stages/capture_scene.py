@@ -51,7 +51,7 @@ from stages.core.errors import (
     check_finite_fields,
 )
 from stages.sim.layout import TASKS, check_task
-from stages.sim.objects import N_INSTANCES, check_instances
+from stages.sim.objects import check_instances, instance_count, objects_identity
 
 DEPTH_SPLIT = "real"  # the split a depth capture is stored under
 SIM_ONLY_FIELDS = ("split", "instances", "seed", "n", "big")
@@ -74,6 +74,7 @@ class CaptureSceneConfig:
     max_depth: float | None = None  # drop readings farther than this, m; None: keep all
     object_xyz: tuple[float, float, float] | None = None  # crop centre, robot frame; None: estimate
     stride: int = 0  # pixel decimation of --depth; 0: the smallest within 320x240
+    objects: Path | None = None  # a folder of PartNet-Mobility objects instead of generated ones
 
     def __post_init__(self) -> None:
         check_finite_fields(self)
@@ -94,7 +95,7 @@ class CaptureSceneConfig:
         if depth_only:
             raise ConfigError(f"options for a real frame only: {', '.join(depth_only)}; pass "
                               "--depth FRAME too, or drop them")
-        check_instances(self.split, self.instances)
+        check_instances(self.split, self.instances, self.objects)
         if self.n < 1:
             raise ConfigError(f"--n must be at least 1, got {self.n}")
 
@@ -102,6 +103,7 @@ class CaptureSceneConfig:
         sim_only = [name for name, unset in (
             ("--split", self.split == "test"), ("--instance", not self.instances),
             ("--seed", self.seed == 0), ("--n", self.n == 1), ("--big", not self.big),
+            ("--objects", self.objects is None),
         ) if not unset]
         if sim_only:
             raise ConfigError(f"options for simulated scenes only: {', '.join(sim_only)}; drop "
@@ -129,7 +131,7 @@ class CaptureSceneConfig:
             raise ConfigError(f"--stride must be 0 (automatic) or more, got {self.stride}")
 
     def instance_list(self) -> list[int]:
-        return list(self.instances) or list(range(N_INSTANCES[self.split]))
+        return list(self.instances) or list(range(instance_count(self.split, self.objects)))
 
 
 def run(cfg: CaptureSceneConfig) -> Path:
@@ -138,9 +140,11 @@ def run(cfg: CaptureSceneConfig) -> Path:
     from stages.datasets.scenes import capture_sim_scenes, write_scenes
 
     seeds = list(range(cfg.seed, cfg.seed + cfg.n))
-    captures = capture_sim_scenes(cfg.task, cfg.split, cfg.instance_list(), seeds, big=cfg.big)
+    captures = capture_sim_scenes(cfg.task, cfg.split, cfg.instance_list(), seeds, big=cfg.big,
+                                  objects_dir=cfg.objects)
     art = write_scenes(cfg.out, captures, task=cfg.task, split=cfg.split, stage="capture-scene",
-                       config=cfg, overwrite=cfg.overwrite, meta={"big": cfg.big})
+                       config=cfg, overwrite=cfg.overwrite,
+                       meta={"big": cfg.big, "objects": objects_identity(cfg.objects)})
     valid = art.load("valid").sum(axis=1)
     typer.echo(
         f"wrote {cfg.out}: {len(captures)} {cfg.task} {cfg.split} scenes "
@@ -191,6 +195,8 @@ def cli(
     n: Annotated[int | None, typer.Option(
         help="Placements per instance (seeds seed..seed+n-1; default 1). Simulated only.")] = None,
     big: Annotated[bool, typer.Option("--big", help="16x placement area. Simulated only.")] = False,
+    objects: Annotated[Path | None, typer.Option(
+        help="Folder of PartNet-Mobility objects (docs/objects.md) instead of the generated ones. Simulated only.")] = None,
     depth: Annotated[Path | None, typer.Option(
         help="Real depth frame: 16-bit PNG (mm, 0 = none) or .npy (m) instead of simulating.")] = None,
     intrinsics: Annotated[Path | None, typer.Option(
@@ -210,7 +216,8 @@ def cli(
     if depth is not None:
         # Sim-only options given explicitly are refused even at their default values.
         given = [name for name, value in (("--split", split), ("--instance", instance or None),
-                                          ("--seed", seed), ("--n", n), ("--big", big or None))
+                                          ("--seed", seed), ("--n", n), ("--big", big or None),
+                                          ("--objects", objects))
                  if value is not None]
         if given:
             raise ConfigError(f"options for simulated scenes only: {', '.join(given)}; drop "
@@ -223,5 +230,5 @@ def cli(
         0 if seed is None else seed, 1 if n is None else n, big, overwrite,
         depth=depth, intrinsics=intrinsics, camera_pose=camera_pose, depth_scale=depth_scale,
         max_depth=max_depth, object_xyz=tuple(object_xyz) if object_xyz is not None else None,
-        stride=0 if stride is None else stride,
+        stride=0 if stride is None else stride, objects=objects,
     ))

@@ -44,6 +44,7 @@ class EvaluateConfig:
     seed: int = 0
     workers: int = 2
     overwrite: bool = False
+    objects: Path | None = None  # a folder of PartNet-Mobility objects instead of generated ones
 
     def __post_init__(self) -> None:
         check_finite_fields(self)
@@ -73,6 +74,7 @@ def run(cfg: EvaluateConfig) -> Path:
     from stages.rl.envs import env_kwargs
     from stages.rl.evaluation import Evaluator, PolicySpec, episodes_for
     from stages.rl.runs import read_run, run_test_inits
+    from stages.sim.objects import objects_identity
 
     state, run_art = read_run(cfg.run)
     m = state.meta
@@ -88,8 +90,10 @@ def run(cfg: EvaluateConfig) -> Path:
     if mode != "fixed" and inits is None:
         raise ConfigError(f"{cfg.run} starts from planned grasps; pass --test-inits INITS.zarr of "
                           f"the {cfg.split} split")
-    kwargs = env_kwargs(task, cfg.split, mode, inits, settings.env_options(), cfg.workspace)
-    episodes = episodes_for(task, cfg.split, mode, inits, cfg.episodes_per_object, cfg.seed)
+    kwargs = env_kwargs(task, cfg.split, mode, inits, settings.env_options(), cfg.workspace,
+                        cfg.objects)
+    episodes = episodes_for(task, cfg.split, mode, inits, cfg.episodes_per_object, cfg.seed,
+                            cfg.objects)
     with Evaluator(cfg.workers) as evaluator:
         results = evaluator.run(PolicySpec(task, kwargs, state.policy), episodes,
                                 desc=f"{task} {mode} episodes")
@@ -114,7 +118,8 @@ def run(cfg: EvaluateConfig) -> Path:
                       seed=cfg.seed, run_steps=int(m["steps"]), run_seed=int(m["seed"]),
                       episodes=len(episodes), success=float(success.mean()),
                       planned=float(np.mean([e.planned for e in episodes])),
-                      per_object_success=per_object,
+                      per_object_success=per_object, objects=objects_identity(cfg.objects),
+                      trained_on_objects=m.get("objects", {"source": "generated"}),
                       progress=float(results["progress"].mean()))
     rows = ", ".join(f"{i}: {v:.2f}" for i, v in per_object.items())
     typer.echo(f"wrote {cfg.out}: {task} {mode} ({m['steps']} steps, seed {m['seed']}) on "
@@ -129,6 +134,7 @@ def cli(
     out: Annotated[Path, typer.Option(help="dex.eval artifact to write.")],
     test_inits: Annotated[Path | None, typer.Option(help="dex.inits of the split (default: the run's).")] = None,
     split: Annotated[str, typer.Option(help="Object instances: test or train.")] = "test",
+    objects: Annotated[Path | None, typer.Option(help="Folder of PartNet-Mobility objects (docs/objects.md) instead of the generated ones.")] = None,
     episodes_per_object: Annotated[int, typer.Option(help="Episodes per object.")] = 100,
     workspace: Annotated[str, typer.Option(help="Placement area: normal or big (16x).")] = "normal",
     seed: Annotated[int, typer.Option(help="Seed of the episodes' env draws.")] = 0,
@@ -137,4 +143,4 @@ def cli(
 ) -> None:
     run(EvaluateConfig(run=run_path, out=out, test_inits=test_inits, split=split,
                        episodes_per_object=episodes_per_object, workspace=workspace, seed=seed,
-                       workers=workers, overwrite=overwrite))
+                       workers=workers, overwrite=overwrite, objects=objects))

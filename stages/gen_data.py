@@ -51,13 +51,14 @@ class GenDataConfig:
     shard: str | None = None  # "i/n": write shard i of n
     merge: list[Path] = field(default_factory=list)  # shards to merge instead of generating
     overwrite: bool = False  # replace an existing output
+    objects: Path | None = None  # a folder of PartNet-Mobility objects instead of generated ones
 
     def __post_init__(self) -> None:
         check_finite_fields(self)
         if self.merge:
-            if self.task is not None or self.shard is not None:
+            if self.task is not None or self.shard is not None or self.objects is not None:
                 raise ConfigError("--merge takes the shard artifacts and --out only; leave out "
-                                  "--task and --shard")
+                                  "--task, --shard and --objects")
         elif self.task is None:
             raise ConfigError(f"pass --task (one of {', '.join(TASKS)}), or --merge SHARDS")
         else:
@@ -70,7 +71,7 @@ class GenDataConfig:
 
         assert self.task is not None
         return DataSpec(self.task, self.kind, self.split, self.n, self.seed, self.points,
-                        self.big_fraction)
+                        self.big_fraction, None if self.objects is None else str(self.objects))
 
 
 def run(cfg: GenDataConfig) -> Path:
@@ -105,6 +106,7 @@ def cli(
     task: Annotated[str | None, typer.Option(help=f"Task: {', '.join(TASKS)}.")] = None,
     kind: Annotated[str, typer.Option(help="Dataset kind: seg or pretrain.")] = "seg",
     split: Annotated[str, typer.Option(help="Object instances: train or test.")] = "train",
+    objects: Annotated[Path | None, typer.Option(help="Folder of PartNet-Mobility objects (docs/objects.md) instead of the generated ones.")] = None,
     n: Annotated[int, typer.Option(help="Samples in the whole dataset.")] = 3000,
     seed: Annotated[int, typer.Option(help="Root seed.")] = 0,
     points: Annotated[int, typer.Option(help="Points per cloud (0: 2048 seg, 512 pretrain).")] = 0,
@@ -118,4 +120,5 @@ def cli(
 
     run(GenDataConfig(out=out, task=task, kind=kind, split=split, n=n, seed=seed, points=points,
                       big_fraction=big_fraction, workers=workers, shard=shard,
-                      merge=merge_paths(shards, merge, "gen-data"), overwrite=overwrite))
+                      merge=merge_paths(shards, merge, "gen-data"), overwrite=overwrite,
+                      objects=objects))

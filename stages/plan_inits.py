@@ -71,12 +71,13 @@ class PlanInitsConfig:
     shard: str | None = None  # "i/n": plan shard i of n
     merge: list[Path] = field(default_factory=list)  # shards to merge instead of planning
     overwrite: bool = False  # replace an existing output
+    objects: Path | None = None  # a folder of PartNet-Mobility objects instead of generated ones
 
     def __post_init__(self) -> None:
         if self.merge:
-            if self.task is not None or self.shard is not None:
+            if self.task is not None or self.shard is not None or self.objects is not None:
                 raise ConfigError("--merge takes the shard artifacts and --out only; leave out "
-                                  "--task and --shard")
+                                  "--task, --shard and --objects")
         else:
             if self.task is None:
                 raise ConfigError(f"pass --task (one of {', '.join(TASKS)}), or --merge SHARDS")
@@ -108,7 +109,7 @@ class PlanInitsConfig:
                               seed=self.grasp_seed, mapping=MapSettings(hand_types=split_hand_types(self.hand_types)),
                               ik=IKSettings(seed=self.grasp_seed))
         return PlanSpec(self.task, self.split, self.n, tuple(self.instances), self.seed, self.big,
-                        self.model, prior)
+                        self.model, prior, self.objects)
 
 
 def run(cfg: PlanInitsConfig) -> Path:
@@ -162,6 +163,7 @@ def cli(
     instance: Annotated[list[int] | None, typer.Option(help="Instance index (repeatable; default: all).")] = None,
     seed: Annotated[int, typer.Option(help="Placement seed of the first round over the instances.")] = 0,
     big: Annotated[bool, typer.Option("--big", help="16x placement area.")] = False,
+    objects: Annotated[Path | None, typer.Option(help="Folder of PartNet-Mobility objects (docs/objects.md) instead of the generated ones.")] = None,
     model: Annotated[Path | None, typer.Option(help="dex.model from dex train-seg.")] = None,
     oracle_seg: Annotated[bool, typer.Option("--oracle-seg", help="Ground-truth functional part.")] = False,
     proposer: Annotated[str, typer.Option(help="Two-finger grasp backend.")] = "antipodal",
@@ -179,4 +181,5 @@ def cli(
     run(PlanInitsConfig(out=out, task=task, split=split, n=n, instances=list(instance or []),
                         seed=seed, big=big, model=model, oracle_seg=oracle_seg, proposer=proposer,
                         choose=choose, hand_types=hand_types, max_grasps=max_grasps, grasp_seed=grasp_seed, workers=workers, shard=shard,
-                        merge=merge_paths(shards, merge, "plan-inits"), overwrite=overwrite))
+                        merge=merge_paths(shards, merge, "plan-inits"), overwrite=overwrite,
+                        objects=objects))

@@ -38,6 +38,7 @@ class ShowEpisodeConfig:
     size: int = 240  # frame height in pixels (width 4/3 of it)
     fps: int = 12
     overwrite: bool = False
+    objects: Path | None = None  # a folder of PartNet-Mobility objects instead of generated ones
 
     def __post_init__(self) -> None:
         from stages.sim.objects import check_split
@@ -92,7 +93,7 @@ def run(cfg: ShowEpisodeConfig) -> Path:
     if mode != "fixed" and inits is None:
         raise ConfigError(f"{cfg.run} starts from planned grasps; pass --test-inits INITS.zarr")
     env = make_env(task, env_kwargs(task, cfg.split, mode, inits, settings.env_options(),
-                                    cfg.workspace))
+                                    cfg.workspace, cfg.objects))
     policy = inference_policy(env.observation_space, env.action_space, state.policy)
     frames: list[Image.Image] = []
 
@@ -130,6 +131,7 @@ def cli(
     seed: Annotated[int, typer.Option(help="Seed of the env's draws (as dex evaluate --seed).")] = 0,
     test_inits: Annotated[Path | None, typer.Option(help="dex.inits of the split (default: the run's).")] = None,
     split: Annotated[str, typer.Option(help="Object instances: test or train.")] = "test",
+    objects: Annotated[Path | None, typer.Option(help="Folder of PartNet-Mobility objects (docs/objects.md) instead of the generated ones.")] = None,
     workspace: Annotated[str, typer.Option(help="Placement area: normal or big (16x).")] = "normal",
     every: Annotated[int, typer.Option(help="Render every n-th control step.")] = 2,
     size: Annotated[int, typer.Option(help="Frame height in pixels.")] = 240,
@@ -139,4 +141,4 @@ def cli(
     run(ShowEpisodeConfig(run=run_path, out=out, instance=instance, placement_seed=placement_seed,
                           seed=seed, test_inits=test_inits, split=split, workspace=workspace,
                           every=every, size=size,
-                          fps=fps, overwrite=overwrite))
+                          fps=fps, overwrite=overwrite, objects=objects))

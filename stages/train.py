@@ -64,6 +64,7 @@ class TrainConfig:
     resume: bool = False
     overwrite: bool = False
     settings: RLSettings = field(default_factory=RLSettings)
+    objects: Path | None = None  # a folder of PartNet-Mobility objects instead of generated ones
 
     def __post_init__(self) -> None:
         check_finite_fields(self)
@@ -128,11 +129,11 @@ def run(cfg: TrainConfig) -> Path:
         inputs.append(read_artifact(cfg.backbone, "dex.model"))
     curve_inits = cfg.test_inits if cfg.eval_split == "test" else cfg.inits
     episodes = episodes_for(cfg.task, cfg.eval_split, cfg.init, curve_inits, cfg.eval_episodes,
-                            cfg.seed)
+                            cfg.seed, cfg.objects)
     spec = RunSpec(cfg.task, cfg.init, cfg.inits, curve_inits, cfg.backbone, cfg.steps,
                    cfg.seed, cfg.settings, cfg.eval_every, cfg.eval_episodes, cfg.eval_workers,
                    cfg.checkpoint_every, cfg.tensorboard, max_wall_s=60.0 * cfg.max_minutes,
-                   eval_split=cfg.eval_split)
+                   eval_split=cfg.eval_split, objects=cfg.objects)
     trainer = Trainer(spec, cfg.out, cfg, inputs, episodes, resume=cfg.resume,
                       overwrite=cfg.overwrite)
     art = trainer.run()
@@ -162,6 +163,7 @@ def cli(
     inits: Annotated[Path | None, typer.Option(help="dex.inits of the train split (grasp, mgp, mgpr).")] = None,
     test_inits: Annotated[Path | None, typer.Option(help="dex.inits of the test split: the curve's placements.")] = None,
     backbone: Annotated[Path | None, typer.Option(help="dex pretrain model for the point branch.")] = None,
+    objects: Annotated[Path | None, typer.Option(help="Folder of PartNet-Mobility objects (docs/objects.md) instead of the generated ones.")] = None,
     steps: Annotated[int, typer.Option(help="Env steps in all.")] = 100_000,
     seed: Annotated[int, typer.Option(help="Seed of weights, envs and episodes.")] = 0,
     eval_every: Annotated[int, typer.Option(help="Env steps between curve points.")] = 10_000,
@@ -218,4 +220,5 @@ def cli(
                     backbone=backbone, steps=steps, seed=seed, eval_every=eval_every,
                     eval_episodes=eval_episodes, eval_workers=eval_workers, eval_split=eval_split,
                     checkpoint_every=checkpoint_every, max_minutes=max_minutes,
-                    tensorboard=tensorboard, resume=resume, overwrite=overwrite, settings=settings))
+                    tensorboard=tensorboard, resume=resume, overwrite=overwrite, settings=settings,
+                    objects=objects))

@@ -22,6 +22,7 @@ import os
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TypeVar
 
 import numpy as np
@@ -105,7 +106,7 @@ _VIEW: SceneView | None = None  # this process's current view, kept between chun
 
 def _view_for(spec: DataSpec, instance: int) -> SceneView:
     global _VIEW
-    key = (spec.task, spec.split, instance)
+    key = (spec.task, spec.split, instance, None if spec.objects is None else Path(spec.objects))
     if _VIEW is None or _VIEW.key != key:
         close_view()
         _VIEW = SceneView(*key)

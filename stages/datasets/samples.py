@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -48,7 +49,7 @@ from stages.datasets.views import (
 )
 from stages.sim.cameras import crop_box, rl_camera
 from stages.sim.layout import check_task
-from stages.sim.objects import N_INSTANCES, check_split
+from stages.sim.objects import check_split, instance_count
 from stages.sim.pointcloud import CLOUD_POINTS, sample_cloud
 from stages.sim.robots.kinematics import JOINT_NAMES
 from stages.sim.world import RETRACTED_QPOS
@@ -86,6 +87,8 @@ class DataSpec:
         points: points per cloud; 0 takes the kind's default (``DEFAULT_POINTS``).
         big_fraction: share of placements drawn from the 16x "big" area; negative takes the
             kind's default (``DEFAULT_BIG_FRACTION``).
+        objects: a folder of PartNet-Mobility objects instead of the generated ones (its
+            content hash, not its path, goes into the dataset's meta).
     """
 
     task: str
@@ -95,10 +98,13 @@ class DataSpec:
     seed: int = 0
     points: int = 0  # 0: the kind's default
     big_fraction: float = -1.0  # negative: the kind's default
+    objects: str | None = None  # a folder of objects; None: the generated families
 
     def __post_init__(self) -> None:
         check_task(self.task)
         check_split(self.split)
+        if self.objects is not None:
+            object.__setattr__(self, "objects", str(self.objects))
         if self.kind not in KINDS:
             raise UnknownNameError(f"unknown kind {self.kind!r}; expected one of {', '.join(KINDS)}")
         if self.n < 1:
@@ -114,7 +120,7 @@ class DataSpec:
 
     @property
     def n_instances(self) -> int:
-        return N_INSTANCES[self.split]
+        return instance_count(self.split, None if self.objects is None else Path(self.objects))
 
     def instance_of(self, i: int) -> int:
         """The instance sample ``i`` shows: round robin over the split."""
@@ -147,7 +153,7 @@ class DataSpec:
 
 def make_sample(view: SceneView, spec: DataSpec, i: int) -> dict[str, np.ndarray]:
     """Sample ``i`` of ``spec``, drawn in ``view`` (which must show ``spec.instance_of(i)``)."""
-    if view.key != (spec.task, spec.split, spec.instance_of(i)):
+    if view.key[:3] != (spec.task, spec.split, spec.instance_of(i)):
         raise ValueError(f"sample {i} needs instance {spec.instance_of(i)}, the view shows {view.key}")
     rng = spec.sample_rng(i)
     inst = view.instance

@@ -23,6 +23,7 @@ import logging
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -87,9 +88,11 @@ def capture_sim_scene(view: SceneView, seed: int, big: bool = False) -> SceneCap
 
 
 def capture_sim_scenes(
-    task: str, split: str, instances: Sequence[int], seeds: Sequence[int], big: bool = False
+    task: str, split: str, instances: Sequence[int], seeds: Sequence[int], big: bool = False,
+    objects_dir: Path | None = None,
 ) -> list[SceneCapture]:
-    """Every (instance, seed) capture, instance-major, one world per instance."""
+    """Every (instance, seed) capture, instance-major, one world per instance (of the objects
+    in ``objects_dir`` when given)."""
     captures = []
     jobs = [(i, s) for i in instances for s in seeds]
     view: SceneView | None = None
@@ -98,7 +101,7 @@ def capture_sim_scenes(
             if view is None or view.index != instance:
                 if view is not None:
                     view.close()
-                view = SceneView(task, split, instance)
+                view = SceneView(task, split, instance, objects_dir)
             captures.append(capture_sim_scene(view, seed, big=big))
     finally:
         if view is not None:

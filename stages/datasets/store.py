@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,7 +26,7 @@ from stages.core.errors import ConfigError, SchemaMismatchError
 from stages.datasets.parallel import check_coverage
 from stages.datasets.samples import CLASSES_OF_KIND, KINDS, SCHEMA_OF_KIND, DataSpec
 from stages.datasets.views import IGNORE_LABEL
-from stages.sim.objects import GENERATOR_VERSION
+from stages.sim.objects import GENERATOR_VERSION, objects_identity
 
 SPEC_KEYS = ("task", "kind", "split", "n", "seed", "points", "big_fraction")
 
@@ -36,8 +37,10 @@ def class_counts(labels: np.ndarray, n_classes: int) -> list[int]:
     return np.bincount(flat[flat != IGNORE_LABEL], minlength=n_classes)[:n_classes].tolist()
 
 
-def dataset_meta(spec: DataSpec, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
-    """The meta of a dataset artifact holding ``arrays`` (a contiguous index range of ``spec``)."""
+def dataset_meta(spec: DataSpec, arrays: dict[str, np.ndarray], objects: dict[str, Any] | None = None,
+                 n_instances: int | None = None) -> dict[str, Any]:
+    """The meta of a dataset artifact holding ``arrays`` (a contiguous index range of ``spec``);
+    ``objects`` and ``n_instances`` say where its objects came from (default: ``spec.objects``)."""
     sample = arrays["sample"]
     start, stop = (int(sample[0]), int(sample[-1]) + 1) if len(sample) else (0, 0)
     if not np.array_equal(sample, np.arange(start, stop)):
@@ -49,8 +52,9 @@ def dataset_meta(spec: DataSpec, arrays: dict[str, np.ndarray]) -> dict[str, Any
         "classes": list(classes),
         "class_counts": class_counts(arrays["labels"], len(classes)),
         "ignored_points": int((arrays["labels"] == IGNORE_LABEL).sum()),
-        "n_instances": spec.n_instances,
+        "n_instances": spec.n_instances if n_instances is None else n_instances,
         "object_generator_version": GENERATOR_VERSION,
+        "objects": objects or objects_identity(None if spec.objects is None else Path(spec.objects)),
         "frames": {"points": "robot base", "object_xyz": "robot base", "camera_pose": "T_robot_cam"},
         "resampling": "uniform random subset of the cropped cloud, repeats only when it has "
         "fewer points",
@@ -66,10 +70,13 @@ def write_dataset(
     config: Any,
     inputs: Sequence[Artifact] = (),
     overwrite: bool = False,
+    objects: dict[str, Any] | None = None,
+    n_instances: int | None = None,
 ) -> Artifact:
-    """Write ``arrays`` (from :func:`parallel.generate`) as a dataset artifact and read it back."""
+    """Write ``arrays`` (from :func:`parallel.generate`) as a dataset artifact and read it back.
+    ``objects``, ``n_instances``: as :func:`dataset_meta` takes them (merged shards pass theirs)."""
     fields = spec.fields()
-    meta = dataset_meta(spec, arrays)
+    meta = dataset_meta(spec, arrays, objects, n_instances)
     with ArtifactWriter(out, schema=SCHEMA_OF_KIND[spec.kind], stage=stage, config=config,
                         inputs=inputs, overwrite=overwrite) as w:
         w.array("sample", arrays["sample"], dims=("sample",))
@@ -118,7 +125,7 @@ def merge_datasets(
     arts = [read_dataset(s) for s in shards]
     specs = [spec_of(a) for a in arts]
     for art, spec in zip(arts[1:], specs[1:], strict=True):
-        if spec != specs[0]:
+        if spec != specs[0] or art.meta.get("objects") != arts[0].meta.get("objects"):
             raise ConfigError(f"{art.path} is a shard of another dataset ({spec}) than "
                               f"{arts[0].path} ({specs[0]}); merge shards of one dataset")
     spec = specs[0]
@@ -126,7 +133,9 @@ def merge_datasets(
     ordered = [arts[i] for i in order]
     loaded = [load_arrays(a) for a in ordered]
     arrays = {name: np.concatenate([d[name] for d in loaded]) for name in loaded[0]}
-    return write_dataset(out, spec, arrays, stage="gen-data",
+    # The shards record their objects; the folder itself need not be here to merge them.
+    return write_dataset(out, spec, arrays, stage="gen-data", objects=arts[0].meta.get("objects"),
+                         n_instances=arts[0].meta["n_instances"],
                          config=config if config is not None else {"merge": [str(s) for s in shards]},
                          inputs=ordered, overwrite=overwrite)
 

@@ -26,6 +26,8 @@ Example::
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -85,18 +87,20 @@ class SceneView:
         task: one of ``layout.TASKS``.
         split: train or test.
         instance: instance index within the split.
+        objects_dir: a folder of PartNet-Mobility objects instead of the generated ones.
     """
 
-    def __init__(self, task: str, split: str, instance: int) -> None:
+    def __init__(self, task: str, split: str, instance: int, objects_dir: Path | None = None) -> None:
         self.task, self.split, self.index = task, split, instance
-        self.instance: ObjectInstance = get_instance(task, split, instance)
+        self.objects_dir = None if objects_dir is None else Path(objects_dir)
+        self.instance: ObjectInstance = get_instance(task, split, instance, objects_dir=self.objects_dir)
         self.world = World(task, self.instance, with_robot=True)
         self._sensor: CloudSensor | None = None
         self._ik: _IkColumns | None = None
 
     @property
-    def key(self) -> tuple[str, str, int]:
-        return self.task, self.split, self.index
+    def key(self) -> tuple[str, str, int, Path | None]:
+        return self.task, self.split, self.index, self.objects_dir
 
     def render_fast(self, camera: Camera) -> tuple[NDArray[np.float32], NDArray[np.int8]]:
         """Every point of the object and robot ``camera`` sees (robot base frame), PointLabels.

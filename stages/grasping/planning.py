@@ -41,7 +41,7 @@ from stages.grasping.prior import (
     PriorSettings,
 )
 from stages.sim.layout import check_task
-from stages.sim.objects import N_INSTANCES, check_instances
+from stages.sim.objects import check_instances, instance_count, objects_identity
 from stages.sim.tasks.inits import INIT_ARRAYS, write_inits_rows
 
 
@@ -57,6 +57,7 @@ class PlanSpec:
         big: place in the 16x workspace.
         model: a `dex train-seg` model; None: the ground-truth mask (oracle).
         prior: the steps' settings.
+        objects: a folder of PartNet-Mobility objects; None: the generated families.
     """
 
     task: str
@@ -67,16 +68,17 @@ class PlanSpec:
     big: bool = False
     model: Path | None = None
     prior: PriorSettings = field(default_factory=PriorSettings)
+    objects: Path | None = None
 
     def __post_init__(self) -> None:
         check_task(self.task)
-        check_instances(self.split, self.instances)
+        check_instances(self.split, self.instances, self.objects)
         if self.n < 1:
             raise ConfigError(f"--n must be at least 1, got {self.n}")
 
     @property
     def instance_list(self) -> tuple[int, ...]:
-        return self.instances or tuple(range(N_INSTANCES[self.split]))
+        return self.instances or tuple(range(instance_count(self.split, self.objects)))
 
     def placement(self, k: int) -> tuple[int, int]:
         """(instance, placement seed) of placement ``k``."""
@@ -89,6 +91,7 @@ class PlanSpec:
         d = to_jsonable(self)
         d["model"] = None if self.model is None else read_artifact(self.model, "dex.model").header["content_hash"]
         d["prior"]["table_path"] = read_artifact(self.prior.table_path, "dex.hand_table").header["content_hash"]
+        d["objects"] = objects_identity(self.objects)
         return d
 
 
@@ -112,7 +115,7 @@ def _prior_for(spec: PlanSpec) -> GraspPrior:
 def _view_for(spec: PlanSpec, instance: int):
     from stages.datasets.views import SceneView
 
-    key = (spec.task, spec.split, instance)
+    key = (spec.task, spec.split, instance, spec.objects)
     view = _STATE.get("view")
     if view is None or view.key != key:
         close_worker()
@@ -218,6 +221,7 @@ def write_inits(out: str | os.PathLike[str], plan: dict[str, Any], arrays: dict[
     chosen_types = np.asarray(arrays["hand_type"])[valid].astype(np.intp)
     meta: dict[str, Any] = {
         "task": plan["task"], "split": plan["split"], "planner": "grasp-prior", "plan": plan,
+        "objects": plan.get("objects"),
         "placement_range": list(covered), "n": plan["n"], "valid_count": int(valid.sum()),
         "hand_type_counts": np.bincount(chosen_types, minlength=len(HandType)).tolist(),
     }

@@ -18,9 +18,11 @@ EPISODE_KEYS: tuple[str, ...] = ("success_ever", "progress", "grasped", "palm_co
 
 
 def env_kwargs(task: str, split: str, init_mode: str, inits: Path | None, options: dict[str, Any],
-               workspace: str = "normal") -> dict[str, Any]:
+               workspace: str = "normal", objects_dir: Path | None = None) -> dict[str, Any]:
     """Keyword arguments of ``gymnasium.make`` for one of a run's envs."""
     kwargs = {"split": split, "init_mode": init_mode, "workspace": workspace, **options}
+    if objects_dir is not None:
+        kwargs["objects_dir"] = str(objects_dir)
     if init_mode != "fixed":
         kwargs["inits_path"] = inits
     return kwargs

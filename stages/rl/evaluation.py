@@ -40,13 +40,14 @@ class Episode:
 
 
 def episodes_for(task: str, split: str, init_mode: str, inits: Path | None, per_object: int,
-                 seed: int) -> list[Episode]:
-    """The fixed evaluation episodes of a split (see the module docstring)."""
-    from stages.sim.objects import N_INSTANCES
+                 seed: int, objects_dir: Path | None = None) -> list[Episode]:
+    """The fixed evaluation episodes of a split (see the module docstring), of the objects in
+    ``objects_dir`` (None: the generated families)."""
+    from stages.sim.objects import instance_count
 
     if per_object < 1:
         raise ConfigError(f"episodes per object must be >= 1, got {per_object}")
-    chosen = list(range(N_INSTANCES[split]))
+    chosen = list(range(instance_count(split, objects_dir)))
     grasp_based = init_mode != "fixed"
     episodes: list[Episode] = []
     if inits is None:
@@ -59,7 +60,7 @@ def episodes_for(task: str, split: str, init_mode: str, inits: Path | None, per_
         return episodes
     from stages.sim.tasks.inits import InitialGrasps
 
-    grasps = InitialGrasps.read(inits, task, split)
+    grasps = InitialGrasps.read(inits, task, split, objects_dir)
     for i in chosen:
         rows = np.flatnonzero(grasps.instance == i)
         rows = rows[np.argsort(grasps.seed[rows], kind="stable")]

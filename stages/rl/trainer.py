@@ -54,6 +54,7 @@ class RunSpec:
     progress_bar: bool = True
     max_wall_s: float = 0.0  # stop (checkpointed) after this much wall time; 0: none
     eval_split: str = "test"  # the curve's objects
+    objects: Path | None = None  # a folder of PartNet-Mobility objects; None: the generated ones
 
 
 def build_ppo(venv: Any, s: RLSettings, backbone: Path | None, seed: int,
@@ -140,7 +141,10 @@ class Trainer:
     def _identity(self) -> dict[str, Any]:
         """What a run is: written into its meta, and what a resumed session must match."""
         spec = self.spec
+        from stages.sim.objects import objects_identity
+
         return {"task": spec.task, "init_mode": spec.init_mode, "seed": spec.seed,
+                "objects": objects_identity(spec.objects),
                 "settings": spec.settings.to_dict(),
                 "eval": {"split": spec.eval_split, "episodes_per_object": spec.eval_per_object,
                          "episodes": len(self.episodes), "every": spec.eval_every}}
@@ -152,6 +156,10 @@ class Trainer:
         free = {"update_threads", "rollout_threads"}  # may change between sessions
         now = self._identity()
         was = {k: state.meta.get(k) for k in now}
+        if was["objects"] is None:  # written before runs recorded their objects: generated ones
+            from stages.sim.objects import objects_identity
+
+            was["objects"] = objects_identity(None)
         for group in ("settings", "eval"):  # compare these field by field
             for k, v in now.pop(group).items():
                 if k not in free:
@@ -184,11 +192,11 @@ class Trainer:
         torch.set_num_threads(1)
         set_random_seed(spec.seed)
         kwargs = env_kwargs(spec.task, "train", spec.init_mode, spec.inits, s.env_options(),
-                            s.workspace)
+                            s.workspace, spec.objects)
         # The curve's episodes are in the normal workspace, as its inits were planned (and as
         # dex evaluate's default), whatever the training placements.
         self.test_kwargs = env_kwargs(spec.task, spec.eval_split, spec.init_mode, spec.test_inits,
-                                      s.env_options(), "normal")
+                                      s.env_options(), "normal", spec.objects)
         start_steps = 0 if self.state is None else self.state.steps
         venv = vec_env(spec.task, kwargs, s.n_envs, seed=spec.seed + 1000 * (start_steps // s.rollout))
         if s.norm_reward:

@@ -257,10 +257,17 @@ def test_partnet_folder_defaults_match_the_generated_instance(catalogue, partnet
         assert obj.joint_position() == pytest.approx(inst.start_q)
 
 
-def test_pybullet_warnings_about_a_urdf_go_to_stderr_not_stdout(partnet_dir, world, capfd) -> None:
-    """PartNet-Mobility's root link has no <inertial>: pybullet's C code warns about it, and
+def test_pybullet_warnings_about_a_urdf_go_to_stderr_not_stdout(partnet_dir, world, capfd,
+                                                                tmp_path: Path) -> None:
+    """A link without <inertial> (common in downloads): pybullet's C code warns about it, and
     the warning must not land in a stage's stdout (its own ``wrote ...`` line)."""
-    inst = list_partnet_instances(partnet_dir / "laptop", "laptop", "train")[0]
+    folder = tmp_path / "objs" / "0"
+    shutil.copytree(partnet_dir / "laptop" / "train" / "100", folder)
+    urdf = (folder / "mobility.urdf").read_text()
+    start = urdf.index("<inertial>", urdf.index('<link name="link_0"'))
+    end = urdf.index("</inertial>", start) + len("</inertial>")
+    (folder / "mobility.urdf").write_text(urdf[:start] + urdf[end:])
+    inst = list_partnet_instances(tmp_path / "objs", "laptop", "train")[0]
     capfd.readouterr()
     spawn(inst, world, _world_position(inst), inst.placement.base_yaw_rad)
     out, err = capfd.readouterr()

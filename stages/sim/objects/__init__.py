@@ -23,12 +23,15 @@ from stages.sim.objects.base import (
     cache_root,
     check_instances,
     check_split,
+    instance_count,
 )
 
 _LAZY = {
     "get_instance": "registry",
     "list_instances": "registry",
     "list_partnet_instances": "partnet",
+    "objects_identity": "partnet",
+    "check_same_objects": "partnet",
     "load_partnet_instance": "partnet",
     "SpawnedObject": "spawner",
     "base_link_position": "spawner",
@@ -44,6 +47,7 @@ __all__ = [
     "cache_root",
     "check_instances",
     "check_split",
+    "instance_count",
     *_LAZY,
 ]
 

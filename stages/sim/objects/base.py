@@ -72,9 +72,19 @@ def check_split(split: str) -> str:
     return split
 
 
-def check_instances(split: str, instances: Sequence[int]) -> tuple[int, ...]:
+def instance_count(split: str, objects_dir: Path | None = None) -> int:
+    """Instances in ``split``: the generated families' count, or the objects of a folder's split."""
+    check_split(split)
+    if objects_dir is None:
+        return N_INSTANCES[split]
+    from stages.sim.objects.partnet import object_folders
+
+    return len(object_folders(Path(objects_dir), split)[1])
+
+
+def check_instances(split: str, instances: Sequence[int], objects_dir: Path | None = None) -> tuple[int, ...]:
     """Return ``instances`` if every one is an index of ``split``, else raise a one-line error."""
-    count = N_INSTANCES[check_split(split)]
+    count = instance_count(split, objects_dir)
     bad = [i for i in instances if not 0 <= i < count]
     if bad:
         raise ConfigError(f"instance {bad[0]} is out of range for the {split} split; "

@@ -14,8 +14,10 @@ link farthest from its hinge axis (a lid's free edge, a bail's apex, a lever's e
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +37,7 @@ from stages.sim.objects.base import (
     nominal_xyz_robot,
 )
 from stages.sim.objects.builder import SEMANTICS_NAME, URDF_NAME
+from stages.sim.objects.prepare import folder_hash, prepared_urdf
 from stages.sim.objects.urdf import Joint, UrdfModel, parse_urdf
 
 log = logging.getLogger(__name__)
@@ -59,6 +62,13 @@ DEX_JSON_KEYS: dict[str, str] = {
     "placement": "{xyz_robot, base_yaw_rad, position_noise_m, yaw_noise_rad}",
     "joint_friction_nm": "joint friction torque",
     "fixed_base": "true to fix the base, false for a free body",
+    "up": 'the object\'s up axis in its own frame, "+z" (default) or e.g. "+y" (PartNet-Mobility)',
+    "front": 'the axis of its own frame that faces the robot, e.g. "-z"; needed with "up"',
+}
+# Keys of the folder-wide DIR/dex.json only: how objects split when DIR has no train/, test/.
+ROOT_KEYS: dict[str, str] = {
+    "splits": '{"train": [folder names], "test": [folder names]}',
+    "test_fraction": "share of the objects (by a hash of their names) in the test split",
 }
 PLACEMENT_KEYS = ("xyz_robot", "base_yaw_rad", "position_noise_m", "yaw_noise_rad")
 
@@ -68,7 +78,7 @@ CONTINUOUS_RANGE = (-2 * np.pi, 2 * np.pi)
 GOAL_SAMPLES = 4000
 
 
-def _read_json(path: Path) -> dict[str, Any]:
+def _read_json(path: Path, root: bool = False) -> dict[str, Any]:
     if not path.is_file():
         return {}
     try:
@@ -77,10 +87,11 @@ def _read_json(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path} is not valid JSON: {e}") from e
     if not isinstance(data, dict):
         raise ConfigError(f"{path} must hold a JSON object")
-    unknown = sorted(set(data) - set(DEX_JSON_KEYS))
+    known = {**DEX_JSON_KEYS, **(ROOT_KEYS if root else {})}
+    unknown = sorted(set(data) - set(known))
     if unknown:
         raise ConfigError(f"{path}: unknown keys {', '.join(unknown)}; expected some of "
-                          f"{', '.join(DEX_JSON_KEYS)}")
+                          f"{', '.join(known)}")
     bad = sorted(set(data.get("placement", {})) - set(PLACEMENT_KEYS))
     if bad:
         raise ConfigError(f"{path}: unknown placement keys {', '.join(bad)}; expected some of "
@@ -170,8 +181,10 @@ def load_partnet_instance(folder: Path, task: str, split: str = "train", index: 
         index: recorded on the instance.
         defaults: dex.json values that the folder's own dex.json overrides.
     """
-    model = parse_urdf(folder / URDF_NAME)
     cfg = {**(defaults or {}), **_read_json(folder / DEX_JSON)}
+    up, front = str(cfg.get("up", "+z")), cfg.get("front")
+    urdf_path = prepared_urdf(folder, task, up, None if front is None else str(front))
+    model = parse_urdf(urdf_path)
     link = cfg.get("functional_link") or find_functional_link(
         task, model, read_semantics(folder / SEMANTICS_NAME), folder)
     joint = model.joint_of_child(link)
@@ -229,8 +242,10 @@ def load_partnet_instance(folder: Path, task: str, split: str = "train", index: 
         index=index,
         name=folder.name,
         params={"folder": folder.name, "scale": round(scale, 6), "extent_m": round(extent * scale, 4),
-                "links": len(model.links), "moving_joints": len(model.moving_joints())},
-        urdf_path=folder / URDF_NAME,
+                "links": len(model.links), "moving_joints": len(model.moving_joints()),
+                "up": up, "front": front, "prepared": urdf_path.name != URDF_NAME,
+                **({"convex_pieces": n_pieces} if (n_pieces := _pieces(model, link)) else {})},
+        urdf_path=urdf_path,
         fixed_base=bool(cfg.get("fixed_base", task != "bucket")),
         functional_link=link,
         functional_joint=joint.name,
@@ -247,12 +262,47 @@ def load_partnet_instance(folder: Path, task: str, split: str = "train", index: 
     )
 
 
+def _pieces(model: UrdfModel, link: str) -> int:
+    """How many V-HACD pieces the functional link's collision is made of (0: its own meshes)."""
+    return sum(1 for g in model.collisions.get(link, []) if g.filename is not None
+               and "-convex-" in g.filename.name)
+
+
 def _sort_key(path: Path) -> tuple[int, int, str]:
     return (0, int(path.name), "") if path.name.isdigit() else (1, 0, path.name)
 
 
+def _split_by_config(root: Path, folders: list[Path], split: str, cfg: dict[str, Any]) -> list[Path]:
+    """The folders of ``split`` by the root dex.json's "splits" lists or "test_fraction"."""
+    where = root / DEX_JSON
+    if "splits" in cfg:
+        splits = cfg["splits"]
+        if not isinstance(splits, dict) or not set(splits) <= {"train", "test"}:
+            raise ConfigError(f'{where}: "splits" must be {ROOT_KEYS["splits"]}')
+        names = [str(n) for n in splits.get(split, [])]
+        by_name = {f.name: f for f in folders}
+        missing = [n for n in names if n not in by_name]
+        if missing:
+            raise ConfigError(f'{where}: "splits" names {", ".join(missing)}, which {root} does '
+                              f"not hold; objects there: {', '.join(by_name)}")
+        if not names:
+            raise ConfigError(f'{where}: "splits" lists no {split} objects; add some to "{split}"')
+        return [by_name[n] for n in names]
+    fraction = cfg["test_fraction"]
+    if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 < fraction < 1:
+        raise ConfigError(f'{where}: "test_fraction" must be a number between 0 and 1, got {fraction!r}')
+    ranked = sorted(folders, key=lambda f: hashlib.sha256(f.name.encode()).hexdigest())
+    n_test = min(max(1, round(fraction * len(folders))), len(folders) - 1)
+    if len(folders) < 2:
+        raise ConfigError(f'{where}: "test_fraction" needs at least 2 objects in {root}, found {len(folders)}')
+    chosen = set(ranked[:n_test]) if split == "test" else set(ranked[n_test:])
+    return [f for f in folders if f in chosen]
+
+
 def object_folders(root: Path, split: str) -> tuple[Path, list[Path]]:
-    """The folder that holds the objects (``root/split`` if it exists, else ``root``) and them."""
+    """The folder that holds the objects (``root/split`` if it exists, else ``root``) and the
+    objects of ``split``: the root dex.json's "splits" or "test_fraction" divide a folder
+    without split folders; without them every split reads every object (with a warning)."""
     if not root.is_dir():
         raise InputNotFoundError(f"{root} does not exist; pass a folder of PartNet-Mobility objects")
     base = root / split if (root / split).is_dir() else root
@@ -260,16 +310,70 @@ def object_folders(root: Path, split: str) -> tuple[Path, list[Path]]:
         return base, [base]
     folders = sorted((p for p in base.iterdir() if (p / URDF_NAME).is_file()), key=_sort_key)
     if not folders:
-        raise InputNotFoundError(f"no object folders with a {URDF_NAME} in {base}; expected "
+        hint = "" if any(base.iterdir()) else " (the folder is empty)"
+        raise InputNotFoundError(f"no object folders with a {URDF_NAME} in {base}{hint}; expected "
                                  f"{base}/<object>/{URDF_NAME} (PartNet-Mobility layout)")
+    if base == root:
+        cfg = _read_json(root / DEX_JSON, root=True)
+        if "splits" in cfg or "test_fraction" in cfg:
+            return base, _split_by_config(root, folders, split, cfg)
+        if not (root / "train").is_dir() and not (root / "test").is_dir():
+            log.warning("%s has no train/ and test/ folders and no \"splits\" in %s: every split "
+                        "reads the same %d objects", root, DEX_JSON, len(folders))
     return base, folders
 
 
 def list_partnet_instances(root: Path, task: str, split: str) -> list[ObjectInstance]:
-    """Every object under ``root`` (``root/split`` when it exists), in folder-name order."""
-    root = Path(root)
+    """Every object under ``root`` (``root/split`` when it exists), in folder-name order.
+    Loaded once per process while the folder's files stay as they are."""
+    root = Path(root).resolve()
+    if not root.is_dir():
+        raise InputNotFoundError(f"{root} does not exist; pass a folder of PartNet-Mobility objects")
+    return list(_instances(root, task, split, _signature(root)))
+
+
+def _signature(root: Path) -> tuple[tuple[str, int, int], ...]:
+    """Every file's relative path, size and modification time: what a change would touch."""
+    return tuple(sorted((p.relative_to(root).as_posix(), (st := p.stat()).st_size, st.st_mtime_ns)
+                        for p in root.rglob("*") if p.is_file()))
+
+
+@lru_cache(maxsize=64)
+def _instances(root: Path, task: str, split: str, signature: tuple) -> tuple[ObjectInstance, ...]:
     base, folders = object_folders(root, split)
-    defaults = _read_json(root / DEX_JSON)
+    defaults = {k: v for k, v in _read_json(root / DEX_JSON, root=True).items() if k not in ROOT_KEYS}
     if base != root:
         defaults |= _read_json(base / DEX_JSON)
-    return [load_partnet_instance(f, task, split, i, defaults) for i, f in enumerate(folders)]
+    return tuple(load_partnet_instance(f, task, split, i, defaults) for i, f in enumerate(folders))
+
+
+def objects_identity(root: Path | None) -> dict[str, Any]:
+    """What artifacts record about where their objects came from (content only, no paths):
+    the generated families' version, or a folder's content hash and object count."""
+    if root is None:
+        from stages.sim.objects.base import GENERATOR_VERSION
+
+        return {"source": "generated", "generator_version": GENERATOR_VERSION}
+    root = Path(root).resolve()
+    if not root.is_dir():
+        raise InputNotFoundError(f"{root} does not exist; pass a folder of PartNet-Mobility objects")
+    return {"source": "partnet", "content_hash": _root_hash(root, _signature(root))}
+
+
+@lru_cache(maxsize=16)
+def _root_hash(root: Path, signature: tuple) -> str:
+    return folder_hash(root)
+
+
+def check_same_objects(recorded: dict[str, Any] | None, root: Path | None, what: Path) -> None:
+    """Raise unless ``recorded`` (an artifact's ``meta["objects"]``; None: made before objects
+    were recorded, from the generated families) is the object set at ``root``."""
+    recorded = recorded or {"source": "generated"}
+    now = objects_identity(root)
+    same = recorded.get("source") == now["source"] and recorded.get("content_hash") == now.get("content_hash")
+    if not same:
+        def say(ident: dict[str, Any]) -> str:
+            return ("the generated objects" if ident.get("source") == "generated" else
+                    f"a folder of objects with content {str(ident.get('content_hash'))[:19]}")
+        raise ConfigError(f"{what} was made from {say(recorded)}, but this run uses {say(now)}; "
+                          "pass the --objects it was made with, or remake it")

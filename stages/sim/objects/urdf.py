@@ -139,7 +139,7 @@ def _origin(elem: ET.Element | None) -> np.ndarray:
     return pose_matrix(_floats(elem.get("xyz"), (0.0, 0.0, 0.0)), _floats(elem.get("rpy"), (0.0, 0.0, 0.0)))
 
 
-def _resolve_mesh(urdf_dir: Path, filename: str) -> Path:
+def resolve_mesh(urdf_dir: Path, filename: str) -> Path:
     # PartNet-Mobility writes paths relative to the URDF; `package://` URIs are resolved the same way.
     rel = filename.removeprefix("package://").removeprefix("file://")
     path = urdf_dir / rel
@@ -157,7 +157,7 @@ def _geometries(link: ET.Element, tag: str, urdf_dir: Path) -> list[Geometry]:
         shape = geom[0]
         origin = _origin(elem.find("origin"))
         if shape.tag == "mesh":
-            path = _resolve_mesh(urdf_dir, shape.get("filename", ""))
+            path = resolve_mesh(urdf_dir, shape.get("filename", ""))
             if not path.exists():
                 raise InputNotFoundError(f"mesh {path} named by {urdf_dir} does not exist")
             scale = _floats(shape.get("scale"), (1.0, 1.0, 1.0))

@@ -43,7 +43,7 @@ from scipy.spatial.transform import Rotation
 from stages.core.errors import ConfigError
 from stages.sim.bullet import p
 from stages.sim.cameras import Camera, crop_box, rl_camera
-from stages.sim.objects import N_INSTANCES, ObjectInstance, get_instance, list_partnet_instances
+from stages.sim.objects import ObjectInstance, get_instance, instance_count
 from stages.sim.pointcloud import sample_cloud
 from stages.sim.robots.kinematics import IMAGINED_LINKS, POINTS_PER_LINK
 from stages.sim.scene import placement_rng
@@ -136,7 +136,7 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         cfg = self.cfg
         self.instance_indices = self._instance_indices()
         self.inits = (None if cfg.init_mode == "fixed"
-                      else InitialGrasps.read(cfg.inits_path, self.task, cfg.split))
+                      else InitialGrasps.read(cfg.inits_path, self.task, cfg.split, cfg.objects_dir))
         self._init_rows = (None if self.inits is None else self.inits.rows(self.instance_indices))
         self._instances: dict[int, ObjectInstance] = {}
         self._fixed_qpos = HOME_QPOS.copy()
@@ -169,8 +169,7 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     # ---- construction ------------------------------------------------------------------
     def _instance_indices(self) -> tuple[int, ...]:
         cfg = self.cfg
-        count = (len(list_partnet_instances(cfg.objects_dir, self.task, cfg.split))
-                 if cfg.objects_dir is not None else N_INSTANCES[cfg.split])
+        count = instance_count(cfg.split, cfg.objects_dir)
         indices = cfg.instances if cfg.instances is not None else tuple(range(count))
         bad = [i for i in indices if not 0 <= i < count]
         if bad:

@@ -45,9 +45,13 @@ class InitialGrasps:
     hand_type: NDArray[np.int8]  # (N,) HandType of the grasp
 
     @classmethod
-    def read(cls, path: Path, task: str, split: str) -> InitialGrasps:
-        """Read and check an artifact planned for ``task`` and ``split``."""
+    def read(cls, path: Path, task: str, split: str, objects_dir: Path | None = None) -> InitialGrasps:
+        """Read and check an artifact planned for ``task``, ``split`` and the objects in
+        ``objects_dir`` (None: the generated families)."""
+        from stages.sim.objects import check_same_objects
+
         art = read_artifact(path, "dex.inits")
+        check_same_objects(art.meta.get("objects"), objects_dir, Path(path))
         found = (art.meta.get("task"), art.meta.get("split"))
         if found != (task, split):
             raise ConfigError(f"{path} holds grasps for task {found[0]!r}, split {found[1]!r}; "
