@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/grasp.py [--tasks laptop faucet] [--proposers antipodal] [--n 24]
                                     [--seg-model-dir /work/dexruns/models] [--split test]
-                                    [--details]
+                                    [--details] [--objects ROOT]
 
 For each task and each installed two-finger proposer (antipodal always; contact-graspnet and
 anygrasp where `stages.grasping.proposers` can build them): phase one plans ``--n`` placements
@@ -26,7 +26,9 @@ already built. The process is pinned to one core; other processes on the machine
 figure, so the load average is printed.
 
 The functional part comes from ``--seg-model-dir``/TASK-seg.zarr (a `dex train-seg` model)
-where it exists, else from the ground truth (the oracle); the table says which.
+where it exists, else from the ground truth (the oracle); the table says which. With
+``--objects ROOT`` the placements are of the objects in ROOT/TASK (PartNet-Mobility layout, e.g.
+`python -m stages.sim.objects.examples ROOT`) instead of the generated instances.
 """
 
 from __future__ import annotations
@@ -105,8 +107,10 @@ def _miss(row: dict, plan, result: GraspExecution | None) -> str:
             f"{' (body)' if result.approach_body_contact else ''}, part moved {result.part_moved:.2f}")
 
 
-def bench(task: str, proposer: str, n: int, split: str, model: Path | None) -> Outcome:
-    spec = PlanSpec(task, split, n=n, model=model, prior=PriorSettings(proposer=proposer))
+def bench(task: str, proposer: str, n: int, split: str, model: Path | None,
+          objects: Path | None = None) -> Outcome:
+    spec = PlanSpec(task, split, n=n, model=model, prior=PriorSettings(proposer=proposer),
+                    objects=objects)
     out = Outcome(task, proposer, "oracle" if model is None else f"model {model.name}")
     physics = PhysicsConfig(solver_iterations=EnvConfig().solver_iterations)
     # Instance-major, as `dex plan-inits` splits its work: one world per instance.
@@ -132,7 +136,7 @@ def bench(task: str, proposer: str, n: int, split: str, model: Path | None) -> O
                 out.misses.append(_miss(row, plan, None))
                 continue
             out.planned += 1
-            inst = get_instance(task, split, instance)
+            inst = get_instance(task, split, instance, objects_dir=objects)
             if world is None:
                 world = World(task, inst, physics=physics)
             start = time.perf_counter()
@@ -169,6 +173,8 @@ def main() -> None:
     ap.add_argument("--seg-model-dir", type=Path, default=None,
                     help="folder of TASK-seg.zarr models (the oracle where one is missing)")
     ap.add_argument("--details", action="store_true", help="print each placement that missed")
+    ap.add_argument("--objects", type=Path, default=None,
+                    help="ROOT of object folders, ROOT/TASK per task (default: the generated instances)")
     args = ap.parse_args()
     os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
     import torch
@@ -182,7 +188,8 @@ def main() -> None:
         path = None if args.seg_model_dir is None else args.seg_model_dir / f"{task}-seg.zarr"
         model = path if path is not None and path.exists() else None
         for proposer in proposers:
-            outcomes.append(o := bench(task, proposer, args.n, args.split, model))
+            objects = None if args.objects is None else args.objects / task
+            outcomes.append(o := bench(task, proposer, args.n, args.split, model, objects))
             if args.details:
                 for line in o.misses:
                     print(f"  miss {task} {proposer}: {line}")

@@ -8,9 +8,12 @@ Example:
 
 Generates the procedural instances on first use (cached under $DEX_CACHE, default
 ~/.cache/dex) or reads a folder of PartNet-Mobility objects (--objects; docs/objects.md).
-Prints a table; with --out also writes a `dex.objects` catalogue (one row per instance: joint
-range, start and done states, goal point in the functional link frame, nominal placement in the
-robot base frame; names and parameters in its meta).
+Prints a table of what was decided per object (for a folder: the functional part its labels
+matched, the scale, up / front and whether a prepared URDF with convex pieces is used, the goal
+point and the nominal placement), so a user can check before training; with --out also writes
+a `dex.objects` catalogue (one row per instance: joint range, start and done states, goal point
+in the functional link frame, nominal placement in the robot base frame; names and parameters
+in its meta).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from rich.table import Table
 from stages.core.artifacts import ArtifactWriter
 from stages.core.errors import OutputExistsError
 from stages.sim.layout import TASKS, check_task
-from stages.sim.objects import GENERATOR_VERSION, ObjectInstance, check_split
+from stages.sim.objects import GENERATOR_VERSION, ObjectInstance, check_split, objects_identity
 
 
 @dataclass
@@ -47,12 +50,13 @@ class ObjectsConfig:
 
 def _table(task: str, split: str, instances: list[ObjectInstance]) -> Table:
     table = Table(title=f"{task} {split}: {len(instances)} instances")
-    for column in ("#", "name", "parameters", "joint range", "start→done", "goal (link)", "nominal xyz (robot)"):
+    for column in ("#", "name", "functional part (joint)", "parameters", "joint range", "start→done",
+                   "goal (link)", "nominal xyz (robot)"):
         table.add_column(column, overflow="fold")
     for inst in instances:
         params = "  ".join(f"{k}={v}" for k, v in inst.params.items())
         table.add_row(
-            str(inst.index), inst.name, params,
+            str(inst.index), inst.name, f"{inst.functional_link} ({inst.functional_joint})", params,
             f"{inst.joint_range[0]:.2f}…{inst.joint_range[1]:.2f}",
             f"{inst.start_q:.2f}→{inst.done_q:.2f}",
             " ".join(f"{v:+.3f}" for v in inst.goal_point_local),
@@ -82,6 +86,7 @@ def write_catalogue(cfg: ObjectsConfig, instances: list[ObjectInstance]) -> Path
             "task": cfg.task,
             "split": cfg.split,
             "source": instances[0].source,
+            "objects": objects_identity(cfg.objects),
             "generator_version": GENERATOR_VERSION,
             "frames": {"goal_point_local": "functional link", "nominal_xyz_robot": "robot base"},
             "names": [i.name for i in instances],

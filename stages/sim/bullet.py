@@ -55,6 +55,17 @@ def _import_quietly():
 p = _import_quietly()
 
 
+@contextmanager
+def silenced() -> Iterator[None]:
+    """Within the block, what C code writes to stdout and stderr is dropped (V-HACD's progress)."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        with _fds_to(devnull, (1, 2)):
+            yield
+    finally:
+        os.close(devnull)
+
+
 def stdout_to_stderr() -> AbstractContextManager[None]:
     """Within the block (``with stdout_to_stderr():``), what C code writes to stdout (fd 1)
     goes to stderr (fd 2)."""

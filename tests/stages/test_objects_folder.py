@@ -165,70 +165,62 @@ def test_splits_identity_and_bad_folders(folders, tmp_path: Path) -> None:
         list_partnet_instances(flat, "laptop", "train")
 
 
-def test_phase_one_stages_on_the_folder(folders, tmp_path: Path) -> None:
+@pytest.mark.parametrize("task", TASKS)
+def test_phase_one_stages_on_the_folder(folders, task: str, tmp_path: Path) -> None:
     """capture-scene, segment --oracle-seg, gen-data and plan-inits take --objects, record the
     folder's identity, and a stage reading another object set's inits refuses them."""
-    laptop = folders["laptop"]
+    objects = folders[task]
+    ident = objects_identity(objects)
     scenes, seg = tmp_path / "scenes.zarr", tmp_path / "seg.zarr"
-    _ok(["capture-scene", "--task", "laptop", "--objects", str(laptop), "--split", "train", "--n", "2",
+    _ok(["capture-scene", "--task", task, "--objects", str(objects), "--split", "train",
          "--out", str(scenes)])
     art = read_artifact(scenes, "dex.scenes")
-    assert art.meta["objects"] == objects_identity(laptop)
-    assert art.load("instance").tolist() == [0, 0, 1, 1]
-    labels = art.load("labels_gt")
-    assert (labels == PointLabel.FUNCTIONAL_PART).sum(axis=1).min() > 50  # the lid is seen
+    assert art.meta["objects"] == ident and art.load("instance").tolist() == [0, 1]
+    functional = (art.load("labels_gt") == PointLabel.FUNCTIONAL_PART).sum(axis=1)
+    assert functional.min() > 30, functional  # the part is in view
     _ok(["segment", str(scenes), "--oracle-seg", "--out", str(seg)])
     masked = read_artifact(seg, "dex.scenes")
-    assert masked.meta["objects"] == objects_identity(laptop)
+    assert masked.meta["objects"] == ident
+    np.testing.assert_array_equal(masked.load("functional_mask").sum(axis=1), functional)
 
     data = tmp_path / "data.zarr"
-    out = _ok(["gen-data", "--task", "laptop", "--objects", str(laptop), "--kind", "seg", "--n", "4",
+    out = _ok(["gen-data", "--task", task, "--objects", str(objects), "--kind", "seg", "--n", "2",
                "--points", "256", "--out", str(data)])
     assert "over 2 instances" in out
     d = read_artifact(data)
-    assert d.meta["objects"] == objects_identity(laptop) and d.meta["n_instances"] == 2
-    assert d.load("instance").tolist() == [0, 1, 0, 1] and d.load("labels").max() == 1
+    assert d.meta["objects"] == ident and d.meta["n_instances"] == 2
+    assert d.load("instance").tolist() == [0, 1] and d.load("labels").max() == 1
 
     inits = tmp_path / "inits.zarr"
-    _ok(["plan-inits", "--task", "laptop", "--objects", str(laptop), "--split", "test", "--n", "2",
+    _ok(["plan-inits", "--task", task, "--objects", str(objects), "--split", "test", "--n", "2",
          "--oracle-seg", "--out", str(inits)])
     planned = read_artifact(inits, "dex.inits")
-    assert planned.meta["objects"] == objects_identity(laptop) and planned.meta["valid_count"] >= 1
+    assert planned.meta["objects"] == ident and planned.meta["valid_count"] >= 1
+    assert planned.load("instance").tolist() == [0, 0]  # one test object, two placements
 
     from stages.sim.tasks.inits import InitialGrasps
 
-    InitialGrasps.read(inits, "laptop", "test", laptop)
+    InitialGrasps.read(inits, task, "test", objects)
     with pytest.raises(ConfigError, match="was made from a folder of objects.*pass the --objects"):
-        InitialGrasps.read(inits, "laptop", "test", None)
-    result = runner.invoke(app, ["capture-scene", "--task", "laptop", "--objects", str(laptop),
+        InitialGrasps.read(inits, task, "test", None)
+    result = runner.invoke(app, ["capture-scene", "--task", task, "--objects", str(objects),
                                  "--instance", "5", "--out", str(tmp_path / "x.zarr")])
     assert result.exit_code != 0 and "expected 0 to 0" in result.output
 
 
-@pytest.mark.parametrize("task", ["faucet", "bucket", "toilet"])
-def test_capture_and_plan_on_each_task_s_folder(folders, task, tmp_path: Path) -> None:
-    scenes = tmp_path / "scenes.zarr"
-    _ok(["capture-scene", "--task", task, "--objects", str(folders[task]), "--split", "test",
-         "--out", str(scenes)])
-    labels = read_artifact(scenes, "dex.scenes").load("labels_gt")
-    assert (labels == PointLabel.FUNCTIONAL_PART).sum() > 30
-    inits = tmp_path / "inits.zarr"
-    _ok(["plan-inits", "--task", task, "--objects", str(folders[task]), "--split", "train", "--n", "2",
-         "--oracle-seg", "--out", str(inits)])
-    assert read_artifact(inits, "dex.inits").meta["objects"] == objects_identity(folders[task])
-
-
-def test_train_and_evaluate_on_the_folder(folders, tmp_path: Path) -> None:
-    """A tiny dex train on the hand-made buckets (free body, decomposed bail) and dex evaluate
-    on their test split; the run and the evaluation record the objects."""
-    bucket = folders["bucket"]
-    inits, test_inits = tmp_path / "inits.zarr", tmp_path / "test.zarr"
-    _ok(["plan-inits", "--task", "bucket", "--objects", str(bucket), "--split", "train", "--n", "2",
-         "--oracle-seg", "--out", str(inits)])
-    _ok(["plan-inits", "--task", "bucket", "--objects", str(bucket), "--split", "test", "--n", "1",
+# The bucket (a free body, a decomposed bail) runs in `make test`; the other three in
+# `make test-all` (about a minute each).
+@pytest.mark.parametrize("task", ["bucket", *[pytest.param(t, marks=pytest.mark.slow)
+                                              for t in TASKS if t != "bucket"]])
+def test_train_and_evaluate_on_the_folder(folders, task: str, tmp_path: Path) -> None:
+    """A tiny dex train on the hand-made objects and dex evaluate on their test split; the run
+    and the evaluation record the objects."""
+    bucket = folders[task]
+    test_inits = tmp_path / "test.zarr"
+    _ok(["plan-inits", "--task", task, "--objects", str(bucket), "--split", "test", "--n", "1",
          "--oracle-seg", "--out", str(test_inits)])
     run = tmp_path / "run.zarr"
-    _ok(["train", "--task", "bucket", "--objects", str(bucket), "--init", "fixed", "--test-inits",
+    _ok(["train", "--task", task, "--objects", str(bucket), "--init", "fixed", "--test-inits",
          str(test_inits), "--steps", "100", "--n-envs", "1", "--n-steps", "100", "--batch-size", "50",
          "--n-epochs", "1", "--horizon", "20", "--eval-every", "100", "--eval-episodes", "1",
          "--eval-workers", "1", "--out", str(run)])

@@ -61,6 +61,11 @@ class Part:
     semantic_joint: str = field(default="static")
 
 
+def _mix(low: float, high: float, variant: int) -> float:
+    """A size between ``low`` and ``high`` that differs from variant to variant (golden ratio steps)."""
+    return low + (high - low) * ((variant * 0.6180339887) % 1.0)
+
+
 def _box(extents, centre) -> trimesh.Trimesh:
     return trimesh.creation.box(extents=extents).apply_translation(centre)
 
@@ -72,7 +77,7 @@ def _cyl(radius, length, centre, axis=(0, 0, 1), sections=24) -> trimesh.Trimesh
 
 
 def laptop(variant: int) -> list[Part]:
-    w = (0.30, 0.36)[variant % 2]  # along y
+    w = _mix(0.28, 0.38, variant)  # along y
     d = 0.7 * w  # along x
     wedge = trimesh.convex.convex_hull(np.array(
         [[x, y, z] for x in (-d / 2, d / 2) for y in (-w / 2, w / 2)
@@ -90,7 +95,7 @@ def laptop(variant: int) -> list[Part]:
 
 
 def faucet(variant: int) -> list[Part]:
-    h = (0.16, 0.2)[variant % 2]
+    h = _mix(0.15, 0.22, variant)
     column = _cyl(0.024, h, (0.0, 0.0, h / 2))
     foot = _cyl(0.04, 0.012, (0.0, 0.0, 0.006))
     spout = tube(np.array([[0.0, 0.0, h - 0.03], [-0.06, 0.0, h - 0.01], [-0.12, 0.0, h - 0.04]]), 0.011)
@@ -109,8 +114,9 @@ def faucet(variant: int) -> list[Part]:
 
 
 def bucket(variant: int) -> list[Part]:
-    r, h = (0.1, 0.115)[variant % 2], 0.2
-    wall = ring_prism(rounded_rect(2 * r, 2 * r, r), rounded_rect(2 * r - 0.01, 2 * r - 0.01, r - 0.005),
+    r, h = _mix(0.085, 0.12, variant), _mix(0.17, 0.24, variant + 3)
+    corner = r if variant % 2 == 0 else 0.3 * r  # round, or square with rounded corners
+    wall = ring_prism(rounded_rect(2 * r, 2 * r, corner), rounded_rect(2 * r - 0.01, 2 * r - 0.01, corner - 0.005),
                       0.0, h)
     bottom = _cyl(r, 0.008, (0.0, 0.0, 0.004), sections=32)
     pivot = (0.0, 0.0, h - 0.02)
@@ -125,7 +131,7 @@ def bucket(variant: int) -> list[Part]:
 
 
 def toilet(variant: int) -> list[Part]:
-    a = (0.15, 0.17)[variant % 2]  # seat half-width (x); half-length 1.2 a along y
+    a = _mix(0.13, 0.17, variant)  # seat half-width (x); half-length 1.2 a along y
     top = 0.34
     bowl = trimesh.convex.convex_hull(np.vstack([
         np.c_[rounded_rect(1.6 * a, 2.0 * a, 0.5 * a), np.zeros(20)] + (0, -0.05, 0),

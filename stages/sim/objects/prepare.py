@@ -137,12 +137,12 @@ def read_obj_pieces(path: Path) -> list[trimesh.Trimesh]:
 
 
 def decompose(mesh: trimesh.Trimesh, workdir: Path) -> list[trimesh.Trimesh]:
-    """V-HACD's convex pieces of ``mesh`` (pybullet's ``vhacd``, its output kept off stdout)."""
-    from stages.sim.bullet import p, stdout_to_stderr
+    """V-HACD's convex pieces of ``mesh`` (pybullet's ``vhacd``; its progress is dropped)."""
+    from stages.sim.bullet import p, silenced
 
     src, dst = workdir / "vhacd-in.obj", workdir / "vhacd-out.obj"
     mesh.export(src)
-    with stdout_to_stderr():
+    with silenced():
         p.vhacd(str(src), str(dst), str(workdir / "vhacd.log"), resolution=VHACD_RESOLUTION)
     pieces = read_obj_pieces(dst)
     for tmp in (src, dst, workdir / "vhacd.log"):
