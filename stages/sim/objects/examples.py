@@ -1,9 +1,9 @@
 """Hand-made objects in PartNet-Mobility's raw layout, one per task and variant.
 
 No generator made them: their shapes are drawn here by hand, unlike the procedural families
-(a wedge laptop with a hinge barrel, a faucet with a T lever on a side-mounted hub, a bucket
-whose bail is one arc-shaped mesh, a toilet with a hinged seat ring under its lid). They are
-written the way downloaded PartNet-Mobility objects come:
+(a wedge laptop with a hinge barrel and a lip on its lid, a faucet with a T lever on a hub, a
+bucket whose bail is one arc-shaped mesh, some with a grip, a toilet with a hinged seat ring
+under its lid). They are written the way downloaded PartNet-Mobility objects come:
 
 * meshes under ``textured_objs/`` (several per link), y up, the front along +z, normalised to
   about 1 unit across (``dex.json``: ``{"up": "+y", "front": "+z", "scale": "auto"}``);
@@ -115,14 +115,18 @@ def faucet(variant: int) -> list[Part]:
 
 def bucket(variant: int) -> list[Part]:
     r, h = _mix(0.085, 0.12, variant), _mix(0.17, 0.24, variant + 3)
-    corner = r if variant % 2 == 0 else 0.3 * r  # round, or square with rounded corners
-    wall = ring_prism(rounded_rect(2 * r, 2 * r, corner), rounded_rect(2 * r - 0.01, 2 * r - 0.01, corner - 0.005),
+    wall = ring_prism(rounded_rect(2 * r, 2 * r, r), rounded_rect(2 * r - 0.01, 2 * r - 0.01, r - 0.005),
                       0.0, h)
     bottom = _cyl(r, 0.008, (0.0, 0.0, 0.004), sections=32)
     pivot = (0.0, 0.0, h - 0.02)
+    # The arc rises 1.1 of its half-width: laid down on its stop it clears the round wall.
     t = np.linspace(0.0, np.pi, 25)
     arc = np.stack([np.zeros_like(t), (r + 0.008) * np.cos(t), (r + 0.008) * np.sin(t) * 1.1], axis=1)
     bail = tube(arc + np.asarray(pivot), 0.007)
+    if variant % 2:  # a wooden grip over the middle of the arc
+        mid = np.linspace(0.4 * np.pi, 0.6 * np.pi, 7)
+        grip = np.stack([np.zeros_like(mid), (r + 0.008) * np.cos(mid), (r + 0.008) * np.sin(mid) * 1.1], axis=1)
+        bail = trimesh.util.concatenate([bail, tube(grip + np.asarray(pivot), 0.012)])
     return [
         Part("link_1", "bucket_body", [wall, bottom], mass_kg=1.4),
         Part("link_0", "handle", [bail], "revolute", "link_1", pivot, (0, 1, 0), (-1.45, 1.45), 0.1,
