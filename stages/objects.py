@@ -105,7 +105,7 @@ def run(cfg: ObjectsConfig, console: Console | None = None) -> Path:
     instances = list_instances(cfg.task, cfg.split, objects_dir=cfg.objects)
     console.print(_table(cfg.task, cfg.split, instances))
     if cfg.out is None:
-        where = instances[0].folder.parent
+        where = cfg.objects if cfg.objects is not None else instances[0].folder.parent
         console.print(f"{len(instances)} {cfg.task} {cfg.split} instances in {where}")
         return where
     write_catalogue(cfg, instances)

@@ -213,8 +213,8 @@ def test_phase_one_stages_on_the_folder(folders, task: str, tmp_path: Path) -> N
 @pytest.mark.parametrize("task", ["bucket", *[pytest.param(t, marks=pytest.mark.slow)
                                               for t in TASKS if t != "bucket"]])
 def test_train_and_evaluate_on_the_folder(folders, task: str, tmp_path: Path) -> None:
-    """A tiny dex train on the hand-made objects and dex evaluate on their test split; the run
-    and the evaluation record the objects."""
+    """A tiny dex train on the hand-made objects, dex evaluate and dex show-episode on their
+    test split; the run and the evaluation record the objects."""
     bucket = folders[task]
     test_inits = tmp_path / "test.zarr"
     _ok(["plan-inits", "--task", task, "--objects", str(bucket), "--split", "test", "--n", "1",
@@ -237,6 +237,14 @@ def test_train_and_evaluate_on_the_folder(folders, task: str, tmp_path: Path) ->
     e = read_artifact(ev, "dex.eval")
     assert e.meta["objects"] == objects_identity(bucket) == e.meta["trained_on_objects"]
     assert e.load("instance").tolist() == [0] and np.isfinite(e.load("progress")).all()
+    gif = tmp_path / "episode.gif"
+    out = _ok(["show-episode", str(run), "--objects", str(bucket), "--every", "5", "--size", "64",
+               "--out", str(gif)])
+    assert "5 frames" in out and "20 steps" in out  # steps 0, 5, 10, 15, 20
+    from PIL import Image
+
+    with Image.open(gif) as im:  # (a GIF merges frames that look the same: the fixed start barely moves)
+        assert im.size == (85, 64)
     # The run's test inits were planned on the folder: without --objects they are refused.
     result = runner.invoke(app, ["evaluate", str(run), "--test-inits", str(test_inits),
                                  "--episodes-per-object", "1", "--workers", "1",

@@ -1,5 +1,6 @@
-"""The project's own pipeline.toml, every stage run twice: the same content hashes, and a stage
-rerun with unchanged output leaves everything downstream of it up to date.
+"""The project's own pipeline.toml, every stage run twice (two project folders at once): the
+same content hashes, and a stage rerun with unchanged output leaves everything downstream of it
+up to date.
 
 A tiny profile (one task, a few samples, one epoch, a 200-step PPO run with 20-step episodes) is
 appended to a copy of pipeline.toml, so the stages and commands are exactly the shipped ones.
@@ -44,27 +45,37 @@ eval_per_object = 1
 TIMED_OUTS = {"out/laptop/report"}
 
 
-@pytest.fixture(scope="module")
-def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("pipeline")
+def _make_project(root: Path) -> Path:
+    root.mkdir(parents=True, exist_ok=True)
     (root / "pipeline.toml").write_text((ROOT / "pipeline.toml").read_text() + TINY)
     shutil.copytree(ROOT / "data" / "hand_table.zarr", root / "data" / "hand_table.zarr")
     return root
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _make_project(tmp_path_factory.mktemp("pipeline"))
 
 
 def go(root: Path, **kw):
     return run_pipeline(load_pipeline(root / "pipeline.toml", "tiny"), echo=lambda _: None, **kw)
 
 
-def test_every_stage_twice_gives_the_same_content(project: Path) -> None:
-    first = go(project)
+def _outs(root: Path) -> dict[str, str]:
+    return {o: h for entry in read_lock(root / "pipeline.lock").values() for o, h in entry["outs"].items()}
+
+
+def test_every_stage_twice_gives_the_same_content(project: Path, tmp_path: Path) -> None:
+    """Two runs of the whole pipeline, in two project folders at once (each stage is its own
+    process, so the two share the cores): the same content hashes, whatever the folder."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    other = _make_project(tmp_path / "again")
+    with ThreadPoolExecutor(2) as pool:
+        first, second = pool.map(go, (project, other))
     assert first.ran, "the tiny profile ran no stage"
-    outs_first = {o: h for entry in read_lock(project / "pipeline.lock").values()
-                  for o, h in entry["outs"].items()}
-    second = go(project, force=True)
     assert sorted(second.ran) == sorted(first.ran)
-    outs_second = {o: h for entry in read_lock(project / "pipeline.lock").values()
-                   for o, h in entry["outs"].items()}
+    outs_first, outs_second = _outs(project), _outs(other)
     assert outs_first.keys() == outs_second.keys()
     differ = sorted(o for o in outs_first if outs_first[o] != outs_second[o] and o not in TIMED_OUTS)
     assert differ == [], f"outputs whose content changed between two identical runs: {differ}"
@@ -82,13 +93,13 @@ def test_the_ray_executor_gives_the_same_content(project: Path) -> None:
 
     if not (project / "pipeline.lock").exists():
         go(project)
-    local = {o: h for entry in read_lock(project / "pipeline.lock").values() for o, h in entry["outs"].items()}
+    local = _outs(project)
     executor = RayExecutor(num_cpus=2)
     try:
         report = go(project, force=True, executor=executor)
     finally:
         executor.close()
     assert sorted(report.ran) == sorted(read_lock(project / "pipeline.lock"))  # every stage, forced
-    remote = {o: h for entry in read_lock(project / "pipeline.lock").values() for o, h in entry["outs"].items()}
+    remote = _outs(project)
     differ = sorted(o for o in local if local[o] != remote[o] and o not in TIMED_OUTS)
     assert differ == [], f"outputs that differ between the local and the Ray executor: {differ}"
