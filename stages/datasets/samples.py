@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -118,7 +119,7 @@ class DataSpec:
         if self.big_fraction > 1.0:
             raise ConfigError(f"--big-fraction must be in [0, 1], got {self.big_fraction}")
 
-    @property
+    @cached_property
     def n_instances(self) -> int:
         return instance_count(self.split, None if self.objects is None else Path(self.objects))
 

@@ -291,12 +291,15 @@ def _split_by_config(root: Path, folders: list[Path], split: str, cfg: dict[str,
     fraction = cfg["test_fraction"]
     if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 < fraction < 1:
         raise ConfigError(f'{where}: "test_fraction" must be a number between 0 and 1, got {fraction!r}')
-    ranked = sorted(folders, key=lambda f: hashlib.sha256(f.name.encode()).hexdigest())
-    n_test = min(max(1, round(fraction * len(folders))), len(folders) - 1)
     if len(folders) < 2:
         raise ConfigError(f'{where}: "test_fraction" needs at least 2 objects in {root}, found {len(folders)}')
+    ranked = sorted(folders, key=lambda f: hashlib.sha256(f.name.encode()).hexdigest())
+    n_test = min(max(1, round(fraction * len(folders))), len(folders) - 1)
     chosen = set(ranked[:n_test]) if split == "test" else set(ranked[n_test:])
     return [f for f in folders if f in chosen]
+
+
+_WARNED: set[Path] = set()  # folders already warned about having no splits
 
 
 def object_folders(root: Path, split: str) -> tuple[Path, list[Path]]:
@@ -310,14 +313,17 @@ def object_folders(root: Path, split: str) -> tuple[Path, list[Path]]:
         return base, [base]
     folders = sorted((p for p in base.iterdir() if (p / URDF_NAME).is_file()), key=_sort_key)
     if not folders:
-        hint = "" if any(base.iterdir()) else " (the folder is empty)"
+        other = "test" if split == "train" else "train"
+        hint = (f" (it has {other}/ but no {split}/)" if (root / other).is_dir() else
+                "" if any(base.iterdir()) else " (the folder is empty)")
         raise InputNotFoundError(f"no object folders with a {URDF_NAME} in {base}{hint}; expected "
                                  f"{base}/<object>/{URDF_NAME} (PartNet-Mobility layout)")
     if base == root:
         cfg = _read_json(root / DEX_JSON, root=True)
         if "splits" in cfg or "test_fraction" in cfg:
             return base, _split_by_config(root, folders, split, cfg)
-        if not (root / "train").is_dir() and not (root / "test").is_dir():
+        if root not in _WARNED:
+            _WARNED.add(root)
             log.warning("%s has no train/ and test/ folders and no \"splits\" in %s: every split "
                         "reads the same %d objects", root, DEX_JSON, len(folders))
     return base, folders
