@@ -79,6 +79,7 @@ class _Run:
     settings: dict | None = None
     variant: str = ""  # the settings in which this run differs from others of the report
     evaluation: float | None = None
+    evaluation_big: float | None = None  # dex evaluate --workspace big (the 16x area)
 
 
 def _load(cfg: ReportConfig) -> list[_Run]:
@@ -106,8 +107,11 @@ def _load(cfg: ReportConfig) -> list[_Run]:
             m.get("eval", {}).get("split", "test"), dict(m.get("settings", {})))
     for ev in evals:
         run_hash = next((i["content_hash"] for i in ev.header["inputs"] if i["schema"] == "dex.run"), None)
-        if run_hash in runs and ev.meta.get("workspace") == "normal" and ev.meta.get("split") == "test":
-            runs[run_hash].evaluation = float(ev.meta["success"])
+        if run_hash in runs and ev.meta.get("split") == "test":
+            if ev.meta.get("workspace") == "normal":
+                runs[run_hash].evaluation = float(ev.meta["success"])
+            elif ev.meta.get("workspace") == "big":
+                runs[run_hash].evaluation_big = float(ev.meta["success"])
     if not runs:
         raise ConfigError("no dex.run artifact among the inputs; pass the runs of dex train")
     # A variant is what a run's settings differ in from the other runs of its task, read as it
@@ -182,8 +186,8 @@ def _table(runs: list[_Run]) -> str:
 
     lines = ["| task | init | seeds | env steps | final test success % (mean ± std) | "
              "success % at the paper's point | paper: final % | paper: at the point % | "
-             "dex evaluate % | wall min per run | env steps/s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "dex evaluate % | 16x area: dex evaluate % | wall min per run | env steps/s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for task in sorted({r.task for r in runs}):
         for cell, group in _cells(runs, task):
             mode = group[0].mode
@@ -194,6 +198,7 @@ def _table(runs: list[_Run]) -> str:
                        f"{100 * np.mean([a[0] for a in at]):.1f} at "
                        f"{', '.join(sorted({f'{a[1] / 1e6:.2f}' for a in at}))} M")
             evals = [r.evaluation for r in group if r.evaluation is not None]
+            evals_big = [r.evaluation_big for r in group if r.evaluation_big is not None]
             paper_point = f"{paper_at:.0f} at {point / 1e6:.1f} M" if (mode == "grasp" and paper_at) else "–"
             steps = sorted({int(r.steps[-1]) for r in group})
             lines.append(
@@ -202,6 +207,7 @@ def _table(runs: list[_Run]) -> str:
                 f"{100 * finals.mean():.1f} ± {100 * finals.std():.1f} | {at_text} | "
                 f"{PAPER_FINAL.get((task, mode), '–')} | {paper_point} | "
                 f"{_pct(float(np.mean(evals))) if evals else '–'} | "
+                f"{_pct(float(np.mean(evals_big))) if evals_big else '–'} | "
                 f"{', '.join(f'{r.wall_s / 60:.0f}' for r in group)} | "
                 f"{', '.join(f'{r.rate:.0f}' for r in group)} |")
     return "\n".join(lines)

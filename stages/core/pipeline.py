@@ -21,8 +21,12 @@ A pipeline file::
     outs = ["out/${item}/objects.zarr"]
 
 ``matrix = {task = "${params.tasks}", seed = [0, 1]}`` fans out over every combination, with
-``${item.task}`` and ``${item.seed}``. A stage depends on another when one of its deps is (or lies
-under) one of the other's outs.
+``${item.task}`` and ``${item.seed}``. An item may be a table (``cells = [{task = "laptop", init =
+"grasp"}, ...]``, used as ``${item.cell.task}``; its values name the stage, ``train@laptop-grasp-0``),
+so a fan-out covers chosen combinations rather than a full product; an empty list gives no stage.
+References nest, innermost first: ``${params.train_steps.${item.cell.task}}`` reads a per-task
+table, and so may a ``params`` entry (``params = ["train_steps.${item.cell.task}"]``). A stage
+depends on another when one of its deps is (or lies under) one of the other's outs.
 
 ``resources = {num_cpus = 2}`` is what one instance of the stage needs (default one CPU): the
 Ray executor (`stages.core.ray_executor`) runs as many ready stages at once as the cluster's
@@ -62,7 +66,8 @@ PIPELINE_FIELDS = ("default_profile", "lock")
 STAGE_FIELDS = ("cmd", "deps", "params", "outs", "desc", "foreach", "matrix", "resources")
 RESOURCE_FIELDS = ("num_cpus", "num_gpus")
 EXECUTORS = ("local", "ray")
-_VAR = re.compile(r"\$\{([^}]*)\}")
+# The innermost reference first, so ``${params.steps.${item.task}}`` looks up a table by an item.
+_VAR = re.compile(r"\$\{([^${}]*)\}")
 _MAX_NESTING = 8
 
 
@@ -125,6 +130,8 @@ def _lookup(ctx: dict[str, Any], dotted: str, where: str) -> Any:
 def _fmt(value: Any) -> str:
     if isinstance(value, list | tuple):
         return " ".join(_fmt(v) for v in value)
+    if isinstance(value, dict):  # a table item (a run cell): its values, as a stage-name suffix
+        return "-".join(_fmt(v) for v in value.values())
     if isinstance(value, bool):
         return str(value).lower()
     return str(value)
@@ -211,14 +218,14 @@ def load_pipeline(path: str | os.PathLike[str], profile: str | None = None) -> P
         items: list[tuple[str, Any]] = [("", None)]
         if "foreach" in spec:
             values = interpolate(spec["foreach"], ctx, where)
-            if not isinstance(values, list) or not values:
-                raise PipelineError(f"{where}: 'foreach' must give a non-empty list")
+            if not isinstance(values, list):
+                raise PipelineError(f"{where}: 'foreach' must give a list")
             items = [(_fmt(v), v) for v in values]
         elif "matrix" in spec:
             axes = {k: interpolate(v, ctx, where) for k, v in dict(spec["matrix"]).items()}
             for k, v in axes.items():
-                if not isinstance(v, list) or not v:
-                    raise PipelineError(f"{where}: matrix axis {k!r} must give a non-empty list")
+                if not isinstance(v, list):
+                    raise PipelineError(f"{where}: matrix axis {k!r} must give a list")
             keys = list(axes)
             items = [
                 ("-".join(_fmt(c) for c in combo), dict(zip(keys, combo, strict=True)))
@@ -229,7 +236,7 @@ def load_pipeline(path: str | os.PathLike[str], profile: str | None = None) -> P
             sctx = {"params": params, "item": item} if item is not None else ctx
             cmd = spec["cmd"]
             cmd = " && ".join(cmd) if isinstance(cmd, list) else cmd
-            param_names = spec.get("params", [])
+            param_names = [str(interpolate(k, sctx, where)) for k in spec.get("params", [])]
             stages[name] = Stage(
                 name=name,
                 group=group,

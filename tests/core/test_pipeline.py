@@ -207,6 +207,44 @@ def test_matrix_fan_out(tmp_path):
     assert pipe.stages["t@faucet-1"].cmd == "echo faucet 1"
 
 
+def test_table_items_nested_references_and_empty_fan_outs(tmp_path):
+    """Run cells as table items (chosen combinations, not a product), a per-task step table
+    read through the item, a param entry named through the item, and an empty fan-out."""
+    (tmp_path / "pipeline.toml").write_text(
+        "[params]\ncells = [{task = 'bucket', init = 'mgp'}, {task = 'laptop', init = 'grasp'}]\n"
+        "seeds = [0, 1]\nsteps = {laptop = 100, bucket = 400}\nbig = []\n"
+        "[profiles.more]\nsteps = {laptop = 200}\nbig = ['laptop']\n"
+        "[stages.t]\nmatrix = {cell = '${params.cells}', seed = '${params.seeds}'}\n"
+        "cmd = 'train ${item.cell.task} ${item.cell.init} --steps ${params.steps.${item.cell.task}}'\n"
+        "params = ['steps.${item.cell.task}']\nouts = ['o/${item.cell.task}-${item.cell.init}-${item.seed}']\n"
+        "[stages.b]\nforeach = '${params.big}'\ncmd = 'big ${item}'\nouts = ['b/${item}']\n")
+    pipe = load_pipeline(tmp_path / "pipeline.toml")
+    assert list(pipe.stages) == ["t@bucket-mgp-0", "t@bucket-mgp-1", "t@laptop-grasp-0", "t@laptop-grasp-1"]
+    assert pipe.stages["t@bucket-mgp-1"].cmd == "train bucket mgp --steps 400"
+    assert pipe.stages["t@laptop-grasp-0"].params == {"steps.laptop": 100}
+    more = load_pipeline(tmp_path / "pipeline.toml", "more")  # a profile's table merges into the base's
+    assert more.stages["t@laptop-grasp-0"].cmd == "train laptop grasp --steps 200"
+    assert more.stages["t@bucket-mgp-0"].cmd == "train bucket mgp --steps 400"
+    assert [s for s in more.stages if s.startswith("b@")] == ["b@laptop"]
+
+
+def test_shipped_profiles_expand(tmp_path):
+    """The shipped pipeline.toml: the experiment profile is the paper's grid (12 cells x 3
+    seeds, the ablation on bucket and laptop only), longest cells first."""
+    root = Path(__file__).parents[2]
+    exp = load_pipeline(root / "pipeline.toml", "experiment")
+    trains = [s for s in exp.stages if s.startswith("train@")]
+    assert len(trains) == 36 and trains[0] == "train@bucket-grasp-0"
+    assert {s.split("@")[1].rsplit("-", 1)[0] for s in trains if "-mgp" in s} == {
+        "bucket-mgp", "bucket-mgpr", "laptop-mgp", "laptop-mgpr"}
+    assert "--steps 400000" in exp.stages["train@faucet-fixed-2"].cmd
+    assert "--steps 100000" in exp.stages["train@toilet-grasp-1"].cmd
+    assert len([s for s in exp.stages if s.startswith("evaluate-big@")]) == 24
+    quick = load_pipeline(root / "pipeline.toml", "quick")
+    assert [s for s in quick.stages if s.startswith(("train@", "evaluate"))] == [
+        "train@laptop-grasp-0", "evaluate@laptop-grasp-0"]
+
+
 def test_params_may_refer_to_the_item_and_cycles_are_caught(tmp_path):
     (tmp_path / "pipeline.toml").write_text(
         "[params]\ntasks=['laptop']\nflags='--model out/${item}/seg.zarr'\n"

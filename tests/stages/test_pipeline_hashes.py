@@ -33,9 +33,9 @@ inits_n = 4
 test_inits_n = 12
 workers = 1
 rl_tasks = ["laptop"]
-init_modes = ["grasp"]
-train_steps = 200
-train_flags = "--backbone out/${item.task}/backbone.zarr --n-envs 2 --n-steps 100 --batch-size 100 --n-epochs 2 --horizon 20 --eval-workers 1"
+rl_cells = [{task = "laptop", init = "grasp"}]
+train_steps = {laptop = 200}
+train_flags = "--backbone out/${item.cell.task}/backbone.zarr --n-envs 2 --n-steps 100 --batch-size 100 --n-epochs 2 --horizon 20 --eval-workers 1"
 eval_every = 200
 eval_episodes = 1
 eval_per_object = 1
