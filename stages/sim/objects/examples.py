@@ -31,20 +31,16 @@ import numpy as np
 import trimesh
 
 from stages.sim.objects.builder import num, nums, prism, ring_prism, rounded_rect, tube, write_obj
+from stages.sim.objects.prepare import alignment
 
 # Design frame (the task's object frame: z up, the front as base.py says) -> raw PartNet
-# frame (y up, front +z). Applied to every vertex, joint origin and axis.
-_FRONT = {"laptop": (-1, 0, 0), "faucet": (-1, 0, 0), "bucket": (1, 0, 0), "toilet": (0, -1, 0)}
+# frame (y up, front +z): the inverse of the turn `prepare` applies for this dex.json.
+# Applied to every vertex, joint origin and axis.
 RAW_UP, RAW_FRONT = "+y", "+z"
 
 
 def _to_raw(task: str) -> np.ndarray:
-    f = np.asarray(_FRONT[task], float)
-    z = np.array([0.0, 0.0, 1.0])
-    design = np.column_stack([f, np.cross(z, f), z])
-    raw_f, raw_u = np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0])
-    raw = np.column_stack([raw_f, np.cross(raw_u, raw_f), raw_u])
-    return raw @ design.T
+    return alignment(task, RAW_UP, RAW_FRONT, Path("examples"))[:3, :3].T
 
 
 @dataclass

@@ -268,6 +268,11 @@ def _pieces(model: UrdfModel, link: str) -> int:
                and "-convex-" in g.filename.name)
 
 
+def _check_root(root: Path) -> None:
+    if not root.is_dir():
+        raise InputNotFoundError(f"{root} does not exist; pass a folder of PartNet-Mobility objects")
+
+
 def _sort_key(path: Path) -> tuple[int, int, str]:
     return (0, int(path.name), "") if path.name.isdigit() else (1, 0, path.name)
 
@@ -306,8 +311,7 @@ def object_folders(root: Path, split: str) -> tuple[Path, list[Path]]:
     """The folder that holds the objects (``root/split`` if it exists, else ``root``) and the
     objects of ``split``: the root dex.json's "splits" or "test_fraction" divide a folder
     without split folders; without them every split reads every object (with a warning)."""
-    if not root.is_dir():
-        raise InputNotFoundError(f"{root} does not exist; pass a folder of PartNet-Mobility objects")
+    _check_root(root)
     base = root / split if (root / split).is_dir() else root
     if (base / URDF_NAME).is_file():
         return base, [base]
@@ -333,8 +337,7 @@ def list_partnet_instances(root: Path, task: str, split: str) -> list[ObjectInst
     """Every object under ``root`` (``root/split`` when it exists), in folder-name order.
     Loaded once per process while the folder's files stay as they are."""
     root = Path(root).resolve()
-    if not root.is_dir():
-        raise InputNotFoundError(f"{root} does not exist; pass a folder of PartNet-Mobility objects")
+    _check_root(root)
     return list(_instances(root, task, split, _signature(root)))
 
 
@@ -361,8 +364,7 @@ def objects_identity(root: Path | None) -> dict[str, Any]:
 
         return {"source": "generated", "generator_version": GENERATOR_VERSION}
     root = Path(root).resolve()
-    if not root.is_dir():
-        raise InputNotFoundError(f"{root} does not exist; pass a folder of PartNet-Mobility objects")
+    _check_root(root)
     return {"source": "partnet", "content_hash": _root_hash(root, _signature(root))}
 
 
