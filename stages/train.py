@@ -199,6 +199,7 @@ def cli(
     palm_weight: Annotated[float, typer.Option(help="Weight of the palm's distance to the part in r_finger.")] = RLSettings.palm_weight,
     palm_bonus: Annotated[float, typer.Option(help="Reward per step with the palm on the part, times progress (laptop, faucet).")] = RLSettings.palm_bonus,
     progress_gate: Annotated[str, typer.Option(help="Progress pays: always (none), while fingers hold the part (fingers), or grasped.")] = RLSettings.progress_gate,
+    palm_frame: Annotated[str, typer.Option(help="What r_palm holds the palm's turn to: task (the part; the bucket's base), part or base.")] = RLSettings.palm_frame,
     horizon: Annotated[int, typer.Option(help="Env steps per episode.")] = RLSettings.horizon,
     solver_iterations: Annotated[int, typer.Option(help="pybullet solver iterations.")] = RLSettings.solver_iterations,
     workspace: Annotated[str, typer.Option(help="Placement area: normal or big (16x).")] = RLSettings.workspace,
@@ -214,7 +215,7 @@ def cli(
         hand_action=hand_action, hand_action_scale=hand_action_scale, grasp_start=grasp_start,
         finger_target=finger_target, grasp_bonus=grasp_bonus, grasp_bonus_scale=grasp_bonus_scale,
         palm_weight=palm_weight, palm_bonus=palm_bonus, progress_gate=progress_gate,
-        horizon=horizon, solver_iterations=solver_iterations,
+        palm_frame=palm_frame, horizon=horizon, solver_iterations=solver_iterations,
         workspace=workspace)
     run(TrainConfig(task=task, out=out, init=init, inits=inits, test_inits=test_inits,
                     backbone=backbone, steps=steps, seed=seed, eval_every=eval_every,

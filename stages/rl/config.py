@@ -33,6 +33,10 @@ this machine; README "Phase two" for the runs behind each choice):
   it, success on 80 TRAIN episodes 16.3 % against 7.5 % (results/choices/). ``progress_gate``
   stays "none": gated on two finger groups, the policy held the lid and stopped opening it
   (0 % and progress 0.12-0.21 to 50 k).
+* ``palm_frame`` "task" (the bucket's r_palm against its body, not its bail): the scripted
+  bucket solution, which keeps the palm's orientation while the bail turns in its hook, paid
+  -159 of r_palm over an episode against the bail, and the bucket run learned to leave the
+  bail lying (0 % to 110 k, results/bucket/README); runs stored before the setting read "part".
 * The pretrained backbone is loaded after SB3 builds the policy: SB3's orthogonal init would
   otherwise replace it (runs made before this fix, in results/choices/, trained without it).
 * ``pick_bf16`` off: on this machine's AVX2 CPU (no native bfloat16) the bfloat16 winner search
@@ -49,7 +53,7 @@ from stages.sim.tasks.config import INIT_MODES, EnvConfig, RewardConfig, check_c
 
 # What a setting added later meant in runs stored before it (their behaviour then).
 _ABSENT: dict[str, Any] = {"grasp_bonus": 0.0, "grasp_bonus_scale": "flat", "palm_weight": 1.0,
-                           "palm_bonus": 0.0, "progress_gate": "none"}
+                           "palm_bonus": 0.0, "progress_gate": "none", "palm_frame": "part"}
 
 
 @dataclass(frozen=True)
@@ -92,6 +96,8 @@ class RLSettings:
             task's progress (ours; laptop and faucet, whose success needs the palm on it).
         progress_gate: when r_co's progress pays: "none" (always, the paper's), "fingers"
             (while the grasp rule's number of finger groups touch the part) or "grasped".
+        palm_frame: what r_palm holds the palm's turn to: "task" (the functional part; the
+            bucket's base, whose bail turns in the hook), "part" or "base".
         horizon: env steps per episode (DexArt 250).
         solver_iterations: pybullet solver iterations per physics step.
         workspace: placement area while training: "normal" or "big" (16x).
@@ -123,6 +129,7 @@ class RLSettings:
     palm_weight: float = 5.0
     palm_bonus: float = 1.0
     progress_gate: str = "none"
+    palm_frame: str = "task"
     horizon: int = 250
     solver_iterations: int = 50
     workspace: str = "normal"
@@ -165,7 +172,8 @@ class RLSettings:
                                        grasp_bonus_scale=self.grasp_bonus_scale,
                                        palm_weight=self.palm_weight,
                                        palm_bonus=self.palm_bonus,
-                                       progress_gate=self.progress_gate)}
+                                       progress_gate=self.progress_gate,
+                                       palm_frame=self.palm_frame)}
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> RLSettings:

@@ -161,6 +161,32 @@ def test_r_finger_and_r_palm_against_hand_computed_values():
         assert e._reward_terms(sim3, prev, e._status(sim3))["grasp_bonus"] == 0.0
 
 
+def test_r_palm_follows_the_bucket_body_and_the_other_tasks_part():
+    """palm_frame "task": r_palm holds the palm's turn to the functional part's (a lid turns
+    with the hand), but to the bucket's body (the bail turns in the hook); "part" and "base"
+    choose one for every task."""
+    bail_up = Rotation.from_rotvec([1.2, 0.0, 0.0]).as_matrix()  # the part turned 1.2 rad
+    tilt = Rotation.from_rotvec([0.0, 0.3, 0.0]).as_matrix()  # the base turned 0.3 rad
+    for task, expected in (("bucket", {"task": -0.3, "part": -1.0, "base": -0.3}),
+                           ("laptop", {"task": -1.0, "part": -1.0, "base": -0.3})):
+        with reset_env(task) as e:
+            prev = e._read()
+            # the palm keeps its start orientation; the part turned, the base tilted
+            sim = replace(prev, part=replace(prev.part, link_rot=bail_up @ prev.part.link_rot),
+                          object_rot=tilt @ prev.object_rot)
+            for frame, value in expected.items():
+                with rewarded(e, RewardConfig(finger_target="goal_point", palm_frame=frame)):
+                    # the start reference is taken at reset: take it again for this frame
+                    e._part_R0 = e._palm_reference(prev)
+                    got = e._reward_terms(sim, prev, e._status(sim))["r_palm"]
+                    assert got == pytest.approx(value, abs=1e-6), (task, frame)
+            # the palm turned rigidly with the part: nothing to pay where it follows the part
+            turned = replace(sim, hand=replace(prev.hand, palm_rot=bail_up @ e._palm_R0))
+            with rewarded(e, RewardConfig(finger_target="goal_point", palm_frame="part")):
+                e._part_R0 = e._palm_reference(prev)
+                assert e._reward_terms(turned, prev, e._status(turned))["r_palm"] == pytest.approx(0.0, abs=1e-6)
+
+
 def test_part_surface_r_finger_weighs_the_palm_term():
     """part_surface on a task whose success needs the palm: four distal-link terms and the
     palm's, each min(-d, lambda), the palm's times palm_weight."""
@@ -217,6 +243,7 @@ def test_progress_gate_pays_progress_only_while_the_hand_holds_the_part(env):
     ("palm_bonus", -0.5, "reward.palm_bonus must be >= 0"),
     ("alpha", float("nan"), "reward.alpha must be a finite number"),
     ("progress_gate", "always", "progress_gate"),
+    ("palm_frame", "lid", "palm_frame"),
 ])
 def test_reward_config_rejects_out_of_range_coefficients(field, value, says):
     from stages.core.errors import ConfigError

@@ -106,6 +106,7 @@ class _SimState:
     hand: HandFrames
     part: FunctionalState
     object_pos: NDArray[np.float64]  # (3,) object base link origin
+    object_rot: NDArray[np.float64]  # (3, 3) object base link orientation
     object_bottom_z: float  # lowest point of the object's base link (the bucket's lift)
     object_linear: NDArray[np.float64]  # (3,) m/s
     object_angular: NDArray[np.float64]  # (3,) rad/s
@@ -216,7 +217,7 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
                         "init_row": -1 if row is None else row}
         sim = self._sim = self._read()
         self._object_z0 = sim.object_bottom_z
-        self._palm_R0, self._part_R0 = sim.hand.palm_rot, sim.part.link_rot
+        self._palm_R0, self._part_R0 = sim.hand.palm_rot, self._palm_reference(sim)
         self._success_ever = False
         obs = self._observe(sim)
         info = {**self._status(sim), **self.episode, "sim_unstable": False, **self._labels_info()}
@@ -291,9 +292,10 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     def _read(self) -> _SimState:
         world = self.world
         q, qvel = world.joint_state()
-        pos, _ = world.object_pose()
+        pos, quat = world.object_pose()
         linear, angular = world.object_velocity()
-        return _SimState(q, qvel, world.hand_frames(), world.functional_state(), pos,
+        rot = np.asarray(p.getMatrixFromQuaternion(quat.tolist())).reshape(3, 3)
+        return _SimState(q, qvel, world.hand_frames(), world.functional_state(), pos, rot,
                          world.object_bottom_z(), linear, angular, world.hand_contacts())
 
     def _observe(self, sim: _SimState) -> dict[str, NDArray[np.float32]]:
@@ -347,6 +349,12 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
             "lift_m": lift_m,
         }
 
+    def _palm_reference(self, sim: _SimState) -> NDArray[np.float64]:
+        """The rotation r_palm holds the palm's turn to: the functional part's or the base's."""
+        frame = self.cfg.reward.palm_frame
+        frame = self.rules.palm_follows if frame == "task" else frame
+        return sim.object_rot if frame == "base" else sim.part.link_rot
+
     def task_progress(self, status: dict[str, Any]) -> float:
         """Progress(task) of the completion reward (the bucket adds its lift, see config.py)."""
         if self.rules.success_lift_m is None:
@@ -367,7 +375,7 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         weights[4:] = rc.palm_weight  # the palm's term, where there is one
         r_finger = float((weights * np.minimum(-distances, rc.finger_lambda)).sum())
         palm_turn = hand.palm_rot @ self._palm_R0.T
-        part_turn = sim.part.link_rot @ self._part_R0.T
+        part_turn = self._palm_reference(sim) @ self._part_R0.T
         r_palm = -min(_rotation_angle(palm_turn @ part_turn.T), rc.palm_gamma)
         r_in = r_finger + r_palm
 

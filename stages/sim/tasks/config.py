@@ -28,6 +28,12 @@ How the text is read where it leaves room:
   palm and of a lid have no common zero, so ``Y`` is each one's rotation since the episode
   started: the term is the angle between how far the palm turned and how far the functional
   part turned, 0 while the hand turns rigidly with the part (what a held lid or lever needs).
+  The bucket is the exception (``TaskRules.palm_follows``): its bail turns in the hand's hook
+  while the palm keeps its orientation and the bucket hangs from it, so there ``Y_object`` is the
+  bucket's body (the base link). Measured against the bail, the scripted bucket solution pays
+  -159 of r_palm over an episode (the cap at every step once the bail has turned by 1 rad) and
+  any partial swing of the bail costs more in r_palm than its progress pays, so PPO learned to
+  leave the bail lying (results/bucket, 110 k steps, 0 %).
 * ``X``: the four fingertip frames (``ff_tip`` ... ``th_tip``); ``X_object`` and the goal
   point: the functional part's red ball where the part is now; the palm is ``palm_center``.
 * ``IsCompletion``: the task's success now; ``H_s`` the horizon, ``H_c`` the step just taken
@@ -75,6 +81,9 @@ GRASP_STARTS: tuple[str, ...] = ("teleport", "execute")
 FINGER_TARGETS: tuple[str, ...] = ("goal_point", "part_surface")
 GRASP_BONUS_SCALES: tuple[str, ...] = ("flat", "progress")
 PROGRESS_GATES: tuple[str, ...] = ("none", "fingers", "grasped")
+# What r_palm compares the palm's turn with: the task's choice (TaskRules.palm_follows), the
+# functional part, or the object's base link.
+PALM_FRAMES: tuple[str, ...] = ("task", "part", "base")
 # Fingertips farther than this from the functional part count as this far (part_surface).
 FINGER_SURFACE_MAX_M = 0.5
 
@@ -113,6 +122,9 @@ class RewardConfig:
     # "grasped", only while the whole grasp rule holds. Laptop policies flicked the lid open
     # in about 20 steps and let go: an open lid paid its progress without a hand on it.
     progress_gate: str = "none"
+    # Y_object of r_palm: "task" (the task's TaskRules.palm_follows: the functional part, but the
+    # bucket's base), "part" or "base" (see the module docstring).
+    palm_frame: str = "task"
     palm_motion_weight: float = 1.0  # weight of |G_{t+1} - G_t| in r_robot (the paper's 1)
     arm_qvel_weight: float = 1.0  # weight of q_vel in r_robot (the paper's 1)
     collision_weight: float = 1.0  # weight of each colliding arm link in r_en (the paper's 1)
@@ -126,7 +138,7 @@ class RewardConfig:
         # and gamma (a cap in rad, > 0).
         bounds = {"finger_lambda": {"high": 0.0}, "palm_gamma": {"low": 0.0, "low_open": True}}
         choices = {"finger_target": FINGER_TARGETS, "grasp_bonus_scale": GRASP_BONUS_SCALES,
-                   "progress_gate": PROGRESS_GATES}
+                   "progress_gate": PROGRESS_GATES, "palm_frame": PALM_FRAMES}
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in choices:
@@ -154,13 +166,16 @@ class TaskRules:
     success_progress: float | None = None  # progress above this (laptop, toilet, bucket)
     success_angle_rad: float | None = None  # functional joint turned more than this (faucet)
     success_lift_m: float | None = None  # object base's lowest point lifted more than this (bucket)
+    # Whose turn r_palm holds the palm's turn to: "part" (a lid or lever turns with the hand) or
+    # "base" (the bucket: the bail turns in the hook, the palm keeps the bucket's orientation).
+    palm_follows: str = "part"
 
 
 TASK_RULES: dict[str, TaskRules] = {
     "laptop": TaskRules("laptop", GraspRule(0.2, 2, True), True, success_progress=0.95),
     "faucet": TaskRules("faucet", GraspRule(0.2, 2, True), True, success_angle_rad=1.5),
     "bucket": TaskRules("bucket", GraspRule(0.2, 3, False), False, success_progress=0.7,
-                        success_lift_m=0.25),
+                        success_lift_m=0.25, palm_follows="base"),
     "toilet": TaskRules("toilet", GraspRule(0.1, 2, False), True, success_progress=0.95),
 }
 
