@@ -3,49 +3,45 @@
 from __future__ import annotations
 
 import functools
+import importlib
+import sys
 from collections.abc import Callable
 from types import ModuleType
 from typing import Annotated, Any
 
 import typer
 
-from stages import (
-    build_hand_table,
-    capture_scene,
-    evaluate,
-    gen_data,
-    inspect,
-    map_grasps,
-    objects,
-    plan_inits,
-    pretrain,
-    propose_grasps,
-    report,
-    run,
-    segment,
-    show_episode,
-    show_grasps,
-    show_object,
-    show_scene,
-    solve_ik,
-    train,
-    train_seg,
-)
 from stages.core.errors import DexError, check_finite_option
 from stages.core.progress import setup_logging
 
-app = typer.Typer(
-    name="dex",
-    help="Dexterous manipulation from a prior dexterous grasp pose: composable stages over Zarr artifacts.",
-    no_args_is_help=True,
-    add_completion=False,
-    rich_markup_mode="markdown",
-    pretty_exceptions_enable=False,
-)
+# Sub-command -> its module under stages/, in the order `dex --help` lists them. A command
+# imports only its own module (`main`), so `dex gen-data` does not pay for torch and the
+# grasping stack at start-up (about 3 s when every stage was imported).
+STAGES: dict[str, str] = {
+    "run": "run",
+    "inspect": "inspect",
+    "objects": "objects",
+    "show-object": "show_object",
+    "show-scene": "show_scene",
+    "gen-data": "gen_data",
+    "train-seg": "train_seg",
+    "pretrain": "pretrain",
+    "capture-scene": "capture_scene",
+    "segment": "segment",
+    "propose-grasps": "propose_grasps",
+    "build-hand-table": "build_hand_table",
+    "map-grasps": "map_grasps",
+    "solve-ik": "solve_ik",
+    "plan-inits": "plan_inits",
+    "show-grasps": "show_grasps",
+    "train": "train",
+    "evaluate": "evaluate",
+    "report": "report",
+    "show-episode": "show_episode",
+}
 
 
-@app.callback()
-def main(
+def _callback(
     verbose: Annotated[int, typer.Option("--verbose", "-v", count=True, help="More log output.")] = 0,
 ) -> None:
     setup_logging(verbose)
@@ -68,33 +64,47 @@ def _one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
-def _register(name: str, module: ModuleType) -> None:
+def _register(app: typer.Typer, name: str, module: ModuleType) -> None:
     doc = (module.__doc__ or "").strip()
     short = doc.splitlines()[0] if doc else None
     app.command(name, help=doc, short_help=short)(_one_line_errors(module.cli))
 
 
-_register("run", run)
-_register("inspect", inspect)
-_register("objects", objects)
-_register("show-object", show_object)
-_register("show-scene", show_scene)
-_register("gen-data", gen_data)
-_register("train-seg", train_seg)
-_register("pretrain", pretrain)
-_register("capture-scene", capture_scene)
-_register("segment", segment)
-_register("propose-grasps", propose_grasps)
-_register("build-hand-table", build_hand_table)
-_register("map-grasps", map_grasps)
-_register("solve-ik", solve_ik)
-_register("plan-inits", plan_inits)
-_register("show-grasps", show_grasps)
-_register("train", train)
-_register("evaluate", evaluate)
-_register("report", report)
-_register("show-episode", show_episode)
+def build_app(only: str | None = None) -> typer.Typer:
+    """The `dex` app with every stage's sub-command, or only ``only``'s."""
+    app = typer.Typer(
+        name="dex",
+        help="Dexterous manipulation from a prior dexterous grasp pose: composable stages over Zarr artifacts.",
+        no_args_is_help=True,
+        add_completion=False,
+        rich_markup_mode="markdown",
+        pretty_exceptions_enable=False,
+    )
+    app.callback()(_callback)
+    for name, module in STAGES.items():
+        if only is None or name == only:
+            _register(app, name, importlib.import_module(f"stages.{module}"))
+    return app
+
+
+@functools.cache
+def _full_app() -> typer.Typer:
+    return build_app()
+
+
+def __getattr__(name: str) -> Any:
+    # `from stages.cli import app`: the app with every stage, built on first use.
+    if name == "app":
+        return _full_app()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def main() -> None:
+    """The console entry point: the sub-command named on the command line, only its module
+    imported (an unknown name or none: all of them, for the list and click's error)."""
+    named = next((a for a in sys.argv[1:] if not a.startswith("-")), None)
+    build_app(named if named in STAGES else None)()
 
 
 if __name__ == "__main__":
-    app()
+    main()
