@@ -94,6 +94,11 @@ def _load(cfg: ReportConfig) -> list[_Run]:
     for path in cfg.inputs:
         art = read_artifact(path, ("dex.run", "dex.eval"))
         if art.schema == "dex.eval":
+            start, stop = art.meta.get("episode_range", (0, None))
+            if start != 0 or stop not in (None, art.meta.get("episodes_total")):
+                raise ConfigError(f"{path} holds episodes {start}..{stop - 1} of "
+                                  f"{art.meta['episodes_total']} only; join the shards with "
+                                  "`dex evaluate --merge` and report the merged evaluation")
             evals.append(art)
             continue
         state, art = read_run(path)
@@ -106,7 +111,9 @@ def _load(cfg: ReportConfig) -> list[_Run]:
             float(np.median(rates)) if rates else float("nan"), bool(m["complete"]),
             m.get("eval", {}).get("split", "test"), dict(m.get("settings", {})))
     for ev in evals:
-        run_hash = next((i["content_hash"] for i in ev.header["inputs"] if i["schema"] == "dex.run"), None)
+        # A merged evaluation's inputs are its shards; the run is named in its meta.
+        run_hash = ev.meta.get("run_hash") or next(
+            (i["content_hash"] for i in ev.header["inputs"] if i["schema"] == "dex.run"), None)
         if run_hash in runs and ev.meta.get("split") == "test":
             if ev.meta.get("workspace") == "normal":
                 runs[run_hash].evaluation = float(ev.meta["success"])

@@ -230,7 +230,8 @@ def test_table_items_nested_references_and_empty_fan_outs(tmp_path):
 
 def test_shipped_profiles_expand(tmp_path):
     """The shipped pipeline.toml: the experiment profile is the paper's grid (12 cells x 3
-    seeds, the ablation on bucket and laptop only), longest cells first."""
+    seeds, the ablation on bucket and laptop only), longest cells first, each evaluation in 4
+    shards joined by a merge that waits for all of them."""
     root = Path(__file__).parents[2]
     exp = load_pipeline(root / "pipeline.toml", "experiment")
     trains = [s for s in exp.stages if s.startswith("train@")]
@@ -239,10 +240,16 @@ def test_shipped_profiles_expand(tmp_path):
         "bucket-mgp", "bucket-mgpr", "laptop-mgp", "laptop-mgpr"}
     assert "--steps 400000" in exp.stages["train@faucet-fixed-2"].cmd
     assert "--steps 100000" in exp.stages["train@toilet-grasp-1"].cmd
-    assert len([s for s in exp.stages if s.startswith("evaluate-big@")]) == 24
+    assert len([s for s in exp.stages if s.startswith("evaluate-big@")]) == 24 * 4
+    assert len([s for s in exp.stages if s.startswith("evaluate-big-merge@")]) == 24
+    assert len([s for s in exp.stages if s.startswith("evaluate@")]) == 36 * 4
+    merge = exp.stages["evaluate-merge@laptop-mgp-1"]
+    assert merge.upstream == {f"evaluate@laptop-mgp-1-{i}" for i in range(4)}
+    assert "--shard 3/4" in exp.stages["evaluate@laptop-mgp-1-3"].cmd
+    assert merge.outs == ["out/laptop/evals/mgp-1.zarr"]
     quick = load_pipeline(root / "pipeline.toml", "quick")
     assert [s for s in quick.stages if s.startswith(("train@", "evaluate"))] == [
-        "train@laptop-grasp-0", "evaluate@laptop-grasp-0"]
+        "train@laptop-grasp-0", "evaluate@laptop-grasp-0-0", "evaluate-merge@laptop-grasp-0"]
 
 
 def test_params_may_refer_to_the_item_and_cycles_are_caught(tmp_path):

@@ -131,13 +131,43 @@ def test_kill_9_then_resume_gives_an_unbroken_curve(inits, tmp_path):
 
 
 def test_evaluate_is_deterministic_and_the_same_for_any_worker_count(tiny_run, tmp_path):
+    """The same command twice, 1 or 2 workers, and two --shard halves --merge'd: one content
+    hash (the second run of the same seed is the sharded one)."""
     outs = []
-    for name, workers in (("a", 1), ("b", 1), ("c", 2)):
+    for name, workers in (("a", 1), ("c", 2)):
         out = tmp_path / f"{name}.zarr"
         result = runner.invoke(app, ["evaluate", str(tiny_run), "--episodes-per-object", "1",
                                      "--workers", str(workers), "--out", str(out)])
         assert result.exit_code == 0, result.output
         outs.append(read_artifact(out, "dex.eval"))
+    for i in (1, 0):  # any order
+        result = runner.invoke(app, ["evaluate", str(tiny_run), "--episodes-per-object", "1",
+                                     "--workers", "1", "--shard", f"{i}/2",
+                                     "--out", str(tmp_path / f"half{i}.zarr")])
+        assert result.exit_code == 0, result.output
+        if i == 1:
+            assert "episodes 6..11 of 12" in result.output
+    half = read_artifact(tmp_path / "half0.zarr", "dex.eval")
+    assert half.meta["episode_range"] == [0, 6] and len(half.load("success")) == 6
+    result = runner.invoke(app, ["evaluate", "--merge", str(tmp_path / "half1.zarr"),
+                                 str(tmp_path / "half0.zarr"), "--out", str(tmp_path / "b.zarr")])
+    assert result.exit_code == 0, result.output
+    outs.insert(1, read_artifact(tmp_path / "b.zarr", "dex.eval"))
+    # one half twice is not the whole: a one-line error naming the gap
+    result = runner.invoke(app, ["evaluate", "--merge", str(tmp_path / "half0.zarr"),
+                                 str(tmp_path / "half0.zarr"), "--out", str(tmp_path / "x.zarr")])
+    assert result.exit_code == 8 and len(result.output.strip().splitlines()) == 1, result.output
+    assert not (tmp_path / "x.zarr").exists()
+    # dex report finds the run of a merged evaluation, and refuses a shard
+    result = runner.invoke(app, ["report", str(tiny_run), str(tmp_path / "b.zarr"),
+                                 "--out", str(tmp_path / "rep")])
+    assert result.exit_code == 0, result.output
+    row = next(r for r in (tmp_path / "rep" / "report.md").read_text().splitlines()
+               if r.startswith("| laptop | grasp"))
+    assert row.split("|")[9].strip() != "–", row  # the "dex evaluate %" column
+    result = runner.invoke(app, ["report", str(tiny_run), str(tmp_path / "half0.zarr"),
+                                 "--out", str(tmp_path / "rep2")])
+    assert result.exit_code == 8 and "--merge" in result.output, result.output
     a, b, c = outs
     assert a.header["content_hash"] == b.header["content_hash"] == c.header["content_hash"]
     assert len(a.load("success")) == 12 and sorted(set(a.load("instance").tolist())) == list(range(12))
@@ -200,6 +230,10 @@ def test_bad_inputs_are_one_line_errors(tmp_path, tiny_run):
           str(tmp_path / "x.zarr")], 8),
         (["evaluate", str(tmp_path / "none.zarr"), "--out", str(tmp_path / "e.zarr")], 3),
         (["evaluate", str(tiny_run), "--episodes-per-object", "5", "--out", str(tmp_path / "e.zarr")], 8),
+        (["evaluate", "--out", str(tmp_path / "e.zarr")], 8),
+        (["evaluate", str(tiny_run), "--shard", "2/2", "--out", str(tmp_path / "e.zarr")], 8),
+        (["evaluate", "--merge", str(tmp_path / "none.zarr"), "--out", str(tmp_path / "e.zarr")], 3),
+        (["evaluate", str(tiny_run), str(tiny_run), "--out", str(tmp_path / "e.zarr")], 8),
     ]
     for args, code in cases:
         result = runner.invoke(app, args)
