@@ -37,7 +37,6 @@ from stages.core.errors import (
     check_range,
 )
 
-
 # Per-episode arrays of a dex.eval artifact (its "episode" axis).
 EPISODE_ARRAYS = ("instance", "placement_seed", "reset_seed", "planned", "success", "progress",
                   "return", "length", "grasped")

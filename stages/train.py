@@ -197,6 +197,7 @@ def cli(
     grasp_bonus: Annotated[float, typer.Option(help="Reward per step while 'grasped' holds (0: the paper's).")] = RLSettings.grasp_bonus,
     grasp_bonus_scale: Annotated[str, typer.Option(help="Grasp bonus: flat, or progress (times the task's progress).")] = RLSettings.grasp_bonus_scale,
     palm_weight: Annotated[float, typer.Option(help="Weight of the palm's distance to the part in r_finger.")] = RLSettings.palm_weight,
+    palm_lambda: Annotated[float, typer.Option(help="Ceiling of the palm's -distance in r_finger (m, <= 0).")] = RLSettings.palm_lambda,
     palm_bonus: Annotated[float, typer.Option(help="Reward per step with the palm on the part, times progress (laptop, faucet).")] = RLSettings.palm_bonus,
     progress_gate: Annotated[str, typer.Option(help="Progress pays: always (none), while fingers hold the part (fingers), or grasped.")] = RLSettings.progress_gate,
     palm_frame: Annotated[str, typer.Option(help="What r_palm holds the palm's turn to: task (the part; the bucket's base), part or base.")] = RLSettings.palm_frame,
@@ -214,7 +215,7 @@ def cli(
         rollout_threads=rollout_threads, gather_max=gather_max, pick_bf16=pick_bf16,
         hand_action=hand_action, hand_action_scale=hand_action_scale, grasp_start=grasp_start,
         finger_target=finger_target, grasp_bonus=grasp_bonus, grasp_bonus_scale=grasp_bonus_scale,
-        palm_weight=palm_weight, palm_bonus=palm_bonus, progress_gate=progress_gate,
+        palm_weight=palm_weight, palm_lambda=palm_lambda, palm_bonus=palm_bonus, progress_gate=progress_gate,
         palm_frame=palm_frame, horizon=horizon, solver_iterations=solver_iterations,
         workspace=workspace)
     run(TrainConfig(task=task, out=out, init=init, inits=inits, test_inits=test_inits,

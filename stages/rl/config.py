@@ -53,7 +53,7 @@ from stages.sim.tasks.config import INIT_MODES, EnvConfig, RewardConfig, check_c
 
 # What a setting added later meant in runs stored before it (their behaviour then).
 _ABSENT: dict[str, Any] = {"grasp_bonus": 0.0, "grasp_bonus_scale": "flat", "palm_weight": 1.0,
-                           "palm_bonus": 0.0, "progress_gate": "none", "palm_frame": "part"}
+                           "palm_lambda": -0.03, "palm_bonus": 0.0, "progress_gate": "none", "palm_frame": "part"}
 
 
 @dataclass(frozen=True)
@@ -92,6 +92,8 @@ class RLSettings:
         grasp_bonus_scale: "flat", or "progress": the bonus times the task's progress.
         palm_weight: weight of the palm's distance to the part in r_finger (part_surface, tasks
             whose success needs the palm on the part; the fingertips' weight is 1).
+        palm_lambda: ceiling of the palm's -distance in that term (m, <= 0; the fingertips'
+            is the reward's lambda, -0.03).
         palm_bonus: reward per step while the palm touches the functional part, times the
             task's progress (ours; laptop and faucet, whose success needs the palm on it).
         progress_gate: when r_co's progress pays: "none" (always, the paper's), "fingers"
@@ -127,6 +129,7 @@ class RLSettings:
     grasp_bonus: float = 1.0
     grasp_bonus_scale: str = "progress"
     palm_weight: float = 5.0
+    palm_lambda: float = -0.03
     palm_bonus: float = 1.0
     progress_gate: str = "none"
     palm_frame: str = "task"
@@ -171,6 +174,7 @@ class RLSettings:
                                        grasp_bonus=self.grasp_bonus,
                                        grasp_bonus_scale=self.grasp_bonus_scale,
                                        palm_weight=self.palm_weight,
+                                       palm_lambda=self.palm_lambda,
                                        palm_bonus=self.palm_bonus,
                                        progress_gate=self.progress_gate,
                                        palm_frame=self.palm_frame)}

@@ -189,7 +189,7 @@ def test_r_palm_follows_the_bucket_body_and_the_other_tasks_part():
 
 def test_part_surface_r_finger_weighs_the_palm_term():
     """part_surface on a task whose success needs the palm: four distal-link terms and the
-    palm's, each min(-d, lambda), the palm's times palm_weight."""
+    palm's, each min(-d, lambda), the palm's times palm_weight and under its own palm_lambda."""
     rc = RewardConfig(finger_lambda=-0.03, finger_target="part_surface", palm_weight=4.0)
     with reset_env("laptop", reward=rc) as e:
         sim = e._read()
@@ -197,6 +197,16 @@ def test_part_surface_r_finger_weighs_the_palm_term():
         e._tip_part_distances = lambda palm=False: d if palm else d[:4]
         terms = e._reward_terms(sim, sim, e._status(sim))
         assert terms["r_finger"] == pytest.approx(-0.03 - 0.03 - 0.05 - 0.2 + 4.0 * -0.08)
+        # the palm's own ceiling: 1 cm off the part it still pulls, the fingertips' stays 3 cm
+        d[4] = 0.01
+        tight = RewardConfig(finger_lambda=-0.03, finger_target="part_surface", palm_weight=4.0,
+                             palm_lambda=-0.002)
+        with rewarded(e, tight):
+            terms = e._reward_terms(sim, sim, e._status(sim))
+        assert terms["r_finger"] == pytest.approx(-0.03 - 0.03 - 0.05 - 0.2 + 4.0 * -0.01)
+        with rewarded(e, rc):
+            terms = e._reward_terms(sim, sim, e._status(sim))
+        assert terms["r_finger"] == pytest.approx(-0.03 - 0.03 - 0.05 - 0.2 + 4.0 * -0.03)
 
 
 def test_palm_bonus_pays_palm_contact_times_progress_where_success_needs_the_palm(env):
@@ -239,6 +249,8 @@ def test_progress_gate_pays_progress_only_while_the_hand_holds_the_part(env):
 
 @pytest.mark.parametrize("field, value, says", [
     ("finger_lambda", 0.1, "reward.finger_lambda must be <= 0"),
+    ("palm_lambda", float("inf"), "reward.palm_lambda must be"),
+    ("palm_lambda", 0.01, "reward.palm_lambda must be <= 0"),
     ("palm_gamma", 0.0, "reward.palm_gamma must be > 0"),
     ("palm_bonus", -0.5, "reward.palm_bonus must be >= 0"),
     ("alpha", float("nan"), "reward.alpha must be a finite number"),

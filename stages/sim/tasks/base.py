@@ -372,8 +372,9 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         else:
             distances = np.linalg.norm(hand.tips - sim.part.goal_point, axis=1)
         weights = np.ones(len(distances))
-        weights[4:] = rc.palm_weight  # the palm's term, where there is one
-        r_finger = float((weights * np.minimum(-distances, rc.finger_lambda)).sum())
+        ceilings = np.full(len(distances), rc.finger_lambda)
+        weights[4:], ceilings[4:] = rc.palm_weight, rc.palm_lambda  # the palm's term, if any
+        r_finger = float((weights * np.minimum(-distances, ceilings)).sum())
         palm_turn = hand.palm_rot @ self._palm_R0.T
         part_turn = self._palm_reference(sim) @ self._part_R0.T
         r_palm = -min(_rotation_angle(palm_turn @ part_turn.T), rc.palm_gamma)

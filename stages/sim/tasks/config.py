@@ -112,6 +112,10 @@ class RewardConfig:
     # r_finger (ours; the fingertips' is 1). Executed laptop grasps start with the palm 5-10 cm
     # off the lid, and at weight 1 the pull to close that is a few hundredths of the reward.
     palm_weight: float = 1.0
+    # part_surface, where success needs the palm on the part: the ceiling of the palm's
+    # -distance in r_finger (m, <= 0; ours, lambda's for the fingertips). At lambda's 3 cm the
+    # term stops pulling a palm that hovers 1-3 cm off the lid, where the contact is missing.
+    palm_lambda: float = -0.03
     # Per step while the palm touches the functional part, times Progress(task) (ours), >= 0;
     # only where success needs the palm on the part (laptop, faucet). Laptop policies opened
     # the lid with the fingertips and the palm 0-3 cm off it, where palm_weight's term is at
@@ -134,9 +138,10 @@ class RewardConfig:
     finger_target: str = "goal_point"
 
     def __post_init__(self) -> None:
-        # Every coefficient is a weight or bonus >= 0, but lambda (a ceiling on -distance, <= 0)
+        # Every coefficient is a weight or bonus >= 0, but the lambdas (ceilings on -distance, <= 0)
         # and gamma (a cap in rad, > 0).
-        bounds = {"finger_lambda": {"high": 0.0}, "palm_gamma": {"low": 0.0, "low_open": True}}
+        bounds = {"finger_lambda": {"high": 0.0}, "palm_lambda": {"high": 0.0},
+                  "palm_gamma": {"low": 0.0, "low_open": True}}
         choices = {"finger_target": FINGER_TARGETS, "grasp_bonus_scale": GRASP_BONUS_SCALES,
                    "progress_gate": PROGRESS_GATES, "palm_frame": PALM_FRAMES}
         for f in fields(self):
