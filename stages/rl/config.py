@@ -12,6 +12,15 @@ this machine; README "Phase two" for the runs behind each choice):
   2000): on 2 cores, 4 processes keep both cores busy while the policy's rollout inference runs,
   and an update every 2000 steps gives 50 updates in 0.1 M steps.
 * ``lr`` 3e-4 (DexArt 1e-4, whose 20000-sample rollouts average over more).
+* ``log_std_init`` -1 (action noise std 0.37 in the [-1, 1] action scale; SB3's default 0 is
+  std 1): the noise is a learned parameter, but in 100 k steps at lr 3e-4 it stays where it
+  starts (the std-1 runs ended at log std -0.1 to 0.06 on every dimension), and at std 1 the
+  relative hand action jitters each finger by half its range every step, so the training
+  episodes seldom keep the grasp they start in (toilet: 12-32 % training success). Toilet from
+  the grasp prior at -1: 68.8 % on 80 TRAIN episodes against 48.7 %, 67.5 % on 120 test
+  episodes against 35.0 %. Laptop at -1 did not gain: 7.5 % on 80 TRAIN episodes against
+  16.3 %, 12.5 % on 120 test episodes against 13.3 %; its lid opens further (mean final
+  progress 0.86-0.88 against 0.61-0.63) and the palm still misses it (results/choices/).
 * ``norm_reward``: returns scaled by a running estimate of their spread (SB3's VecNormalize,
   rewards only), which kept the first runs from collapsing.
 * ``hand_action`` "relative", ``grasp_start`` "execute": an action of 0 holds the hand closed on
@@ -116,7 +125,7 @@ class RLSettings:
     ent_coef: float = 0.0
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
-    log_std_init: float = 0.0
+    log_std_init: float = -1.0
     norm_reward: bool = True
     update_threads: int = 2
     rollout_threads: int = 1
