@@ -41,7 +41,8 @@ this machine; README "Phase two" for the runs behind each choice):
   let go (at progress > 0.9: 0.5-1.4 finger groups on the lid, the palm 3-9 cm off it); with
   it, success on 80 TRAIN episodes 16.3 % against 7.5 % (results/choices/). ``progress_gate``
   stays "none": gated on two finger groups, the policy held the lid and stopped opening it
-  (0 % and progress 0.12-0.21 to 50 k).
+  (0 % and progress 0.12-0.21 to 50 k). ``palm_lambda`` stays at the fingertips' 3 cm: with the
+  palm pulled to 2 mm (and std 0.37) the laptop made 7.5 % of 80 TRAIN episodes, as without it.
 * ``palm_frame`` "task" (the bucket's r_palm against its body, not its bail): the scripted
   bucket solution, which keeps the palm's orientation while the bail turns in its hook, paid
   -159 of r_palm over an episode against the bail, and the bucket run learned to leave the
