@@ -17,6 +17,10 @@ for task in "$@"; do
   # The winning grasp: the toilet's and laptop's "grasped" needs the palm within 0.1 / 0.2 m of
   # the goal point, which the camera's choice misses (`dex plan-inits --help`); others: paper's.
   case $task in toilet|laptop) choose=goal ;; *) choose=camera ;; esac
+  # The bucket: a power wrap or hook on the bail wherever one is collision-free and reachable
+  # (the camera's pinches and tripods let go of the bail when the arm lifts; plan-inits --help).
+  plan=(--choose $choose)
+  case $task in bucket) plan+=(--hand-types power_wrap,hook,pinch,tripod --prefer-hand-types power_wrap,hook --max-grasps 200) ;; esac
   mkdir -p "$d" "$r"
   # The datasets are made only where the model they train is missing.
   if [ ! -e $r/seg.zarr ]; then
@@ -24,8 +28,8 @@ for task in "$@"; do
     [ -e $d/seg-test.zarr ] || $DEX gen-data --task $task --kind seg --split test --n $SEG_TEST_N --out $d/seg-test.zarr
   fi
   [ -e $r/seg.zarr ] || $DEX train-seg $d/seg-train.zarr --val $d/seg-test.zarr --time-limit-min $SEG_MIN --threads 1 --out $r/seg.zarr
-  [ -e $r/inits-train.zarr ] || $DEX plan-inits --task $task --split train --n $INITS_N --model $r/seg.zarr --choose $choose --workers 2 --out $r/inits-train.zarr
-  [ -e $r/inits-test.zarr ] || $DEX plan-inits --task $task --split test --n $TEST_INITS_N --model $r/seg.zarr --choose $choose --workers 2 --out $r/inits-test.zarr
+  [ -e $r/inits-train.zarr ] || $DEX plan-inits --task $task --split train --n $INITS_N --model $r/seg.zarr "${plan[@]}" --workers 2 --out $r/inits-train.zarr
+  [ -e $r/inits-test.zarr ] || $DEX plan-inits --task $task --split test --n $TEST_INITS_N --model $r/seg.zarr "${plan[@]}" --workers 2 --out $r/inits-test.zarr
   if [ ! -e $r/backbone.zarr ]; then
     [ -e $d/pretrain-train.zarr ] || $DEX gen-data --task $task --kind pretrain --split train --n $PRE_N --out $d/pretrain-train.zarr
     [ -e $d/pretrain-test.zarr ] || $DEX gen-data --task $task --kind pretrain --split test --n $PRE_TEST_N --out $d/pretrain-test.zarr

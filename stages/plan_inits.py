@@ -27,7 +27,12 @@ IK, hand B) each row holds its pre-grasp and the starts of the weaker priors: MG
 position, home palm rotation, open hand) and MGPR (pre-grasp palm pose, open hand). `valid` is
 False where no grasp was found. On 24 laptop train placements, `--hand-types
 power_wrap,pinch,tripod,hook,front_pinch --choose palm` chose the front pinch 16 times, its
-executed start with the palm 1-4 cm from the lid (the pinch's: 6-9 cm).
+executed start with the palm 1-4 cm from the lid (the pinch's: 6-9 cm). `--prefer-hand-types`
+(ours) lets the listed types win over the others wherever one of them is collision-free and
+reachable, the rule ordering each group: the bucket's camera choice was a pinch or tripod on the
+bail on 400 of 400 train placements, and these let go of the bail when the arm lifts (4 of 4
+train placements, the hand held at B, the palm driven up at 0.15 m/s), where power wraps hold it
+(4 of 4 lifted it to success).
 
 Writes a `dex.inits` artifact keyed by (instance, placement seed), which the task environments
 read (`init_mode="grasp" | "mgp" | "mgpr"`, `inits_path=`). Placement k depends on k alone, so
@@ -65,6 +70,7 @@ class PlanInitsConfig:
     proposer: str = "antipodal"  # two-finger grasp backend
     choose: str = "camera"  # the winning candidate: closest to the camera (paper), goal or palm
     hand_types: str = DEFAULT_HAND_TYPES  # each two-finger grasp's hand types (the paper's four)
+    prefer_hand_types: str = ""  # comma-separated types that win over the others (empty: none)
     max_grasps: int = 50  # most two-finger grasps per placement
     grasp_seed: int = 0  # root seed of the proposer, the segmenter's draws and the IK seeds
     workers: int = 1  # worker processes
@@ -105,7 +111,9 @@ class PlanInitsConfig:
         from stages.grasping.prior import IKSettings, MapSettings, PriorSettings
 
         assert self.task is not None
-        prior = PriorSettings(proposer=self.proposer, choose=self.choose, max_grasps=self.max_grasps,
+        prior = PriorSettings(proposer=self.proposer, choose=self.choose,
+                              prefer_hand_types=split_hand_types(self.prefer_hand_types),
+                              max_grasps=self.max_grasps,
                               seed=self.grasp_seed, mapping=MapSettings(hand_types=split_hand_types(self.hand_types)),
                               ik=IKSettings(seed=self.grasp_seed))
         return PlanSpec(self.task, self.split, self.n, tuple(self.instances), self.seed, self.big,
@@ -169,6 +177,7 @@ def cli(
     proposer: Annotated[str, typer.Option(help="Two-finger grasp backend.")] = "antipodal",
     choose: Annotated[str, typer.Option(help="Winning grasp: camera (closest to it, the paper's), goal (palm closest to the goal point) or palm (palm face closest to the functional part).")] = "camera",
     hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each two-finger grasp maps to: the paper's four (default), or with front_pinch (ours: the palm on a lid's edge, fingers under it).")] = DEFAULT_HAND_TYPES,
+    prefer_hand_types: Annotated[str, typer.Option(help="Comma-separated hand types (of --hand-types) that win over the others where one is collision-free and reachable (ours; default: none).")] = "",
     max_grasps: Annotated[int, typer.Option(help="Most two-finger grasps per placement.")] = 50,
     grasp_seed: Annotated[int, typer.Option(help="Root seed of proposer, segmenter and IK.")] = 0,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 1,
@@ -180,6 +189,7 @@ def cli(
 
     run(PlanInitsConfig(out=out, task=task, split=split, n=n, instances=list(instance or []),
                         seed=seed, big=big, model=model, oracle_seg=oracle_seg, proposer=proposer,
-                        choose=choose, hand_types=hand_types, max_grasps=max_grasps, grasp_seed=grasp_seed, workers=workers, shard=shard,
+                        choose=choose, hand_types=hand_types,
+                        prefer_hand_types=prefer_hand_types, max_grasps=max_grasps, grasp_seed=grasp_seed, workers=workers, shard=shard,
                         merge=merge_paths(shards, merge, "plan-inits"), overwrite=overwrite,
                         objects=objects))

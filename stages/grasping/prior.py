@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from stages.core.errors import ConfigError
 from stages.core.seeding import derive_seed
 from stages.datasets.scenes import Segmenter
 from stages.grasping.collision import ArmCloudChecker, HandModel
@@ -97,11 +98,25 @@ class PriorSettings:
     # closest to the segmented functional part (the laptop's and faucet's "grasped" needs the
     # palm touching it).
     choose: str = "camera"
+    # Hand types that win over the others whatever their rank (ours; empty: the paper's rule
+    # alone): the chosen grasp is the best-ranked reachable candidate of these types, and one
+    # of another type only where none of these is collision-free and reachable. The bucket's
+    # pinches and tripods on the bail let go of it when the arm lifts; its power wraps hold.
+    prefer_hand_types: tuple[str, ...] = ()
     max_grasps: int = 50
     seed: int = 0  # root seed of the proposer and of the segmenter's sub-cloud draws
     table_path: Path = DEFAULT_TABLE_PATH
     mapping: MapSettings = field(default_factory=MapSettings)
     ik: IKSettings = field(default_factory=IKSettings)
+
+    def __post_init__(self) -> None:
+        if self.prefer_hand_types:
+            hand_types_named(self.prefer_hand_types)
+            missing = [n for n in self.prefer_hand_types if n not in self.mapping.hand_types]
+            if missing:
+                raise ConfigError(f"preferred hand types {', '.join(missing)} are not among the "
+                                  f"hand types {', '.join(self.mapping.hand_types)}; add them to "
+                                  "--hand-types")
 
 
 def map_scene(
@@ -120,6 +135,17 @@ def map_scene(
     verdict = select_grasps(candidates, cloud, camera_position, table_top_z_m, model,
                             settings.selection)
     return candidates, verdict
+
+
+def preferred_first(rank: NDArray[np.floating], hand_type: NDArray[np.integer],
+                    preferred: tuple[str, ...]) -> NDArray[np.int64]:
+    """(K,) a rank that puts the candidates of the ``preferred`` hand types first, each group in
+    the order of ``rank`` (lowest first; ties keep their index order)."""
+    other = ~np.isin(hand_type, [int(t) for t in hand_types_named(preferred)])
+    order = np.lexsort((np.arange(len(rank)), np.asarray(rank, np.float64), other))
+    positions = np.empty(len(order), np.int64)
+    positions[order] = np.arange(len(order))
+    return positions
 
 
 def palm_face_distances(palm_pose: NDArray[np.floating], points: NDArray[np.floating]
@@ -254,6 +280,8 @@ class GraspPrior:
             rank = palm_face_distances(candidates.palm_pose, scene.points[mask])
         else:
             rank = verdict.camera_distance_m
+        if s.prefer_hand_types:
+            rank = preferred_first(rank, candidates.hand_type, s.prefer_hand_types)
         result = solve_scene(self.ik, candidates.palm_pose, candidates.pregrasp_palm_pose,
                              verdict.reject_reason, rank, scene.points,
                              s.ik.batch, s.ik.arm_margin_m)

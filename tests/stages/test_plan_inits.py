@@ -222,3 +222,42 @@ def test_front_pinch_chosen_by_palm_starts_with_the_palm_nearer_the_lid(plan, tm
         finally:
             env.close()
     assert np.mean(gaps["front_pinch"]) < np.mean(gaps["paper"]) - 0.01, gaps
+
+
+def test_preferred_hand_types_come_first_each_group_in_rank_order():
+    from stages.grasping.hand_map import HandType
+    from stages.grasping.prior import preferred_first
+
+    rank = np.array([0.3, 0.1, 0.5, 0.2, np.inf, 0.1])
+    types = np.array([HandType.PINCH, HandType.PINCH, HandType.POWER_WRAP, HandType.TRIPOD,
+                      HandType.HOOK, HandType.HOOK])
+    positions = preferred_first(rank, types, ("power_wrap", "hook"))
+    # Preferred: 5 (0.1), 2 (0.5), 4 (inf); then 1 (0.1), 3 (0.2), 0 (0.3).
+    assert np.argsort(positions).tolist() == [5, 2, 4, 1, 3, 0]
+    assert np.argsort(preferred_first(rank, types, ("pinch", "power_wrap", "tripod", "hook"))).tolist() \
+        == np.argsort(rank, kind="stable").tolist()
+
+
+def test_prefer_hand_types_picks_the_preferred_type_where_one_is_reachable(plan, tmp_path):
+    """Preferring every type changes nothing; preferring one type chooses it at least as often as
+    the camera rule alone, on each placement where the camera rule chose it, too."""
+    camera = read_artifact(plan, "dex.inits")
+    every = tmp_path / "every.zarr"
+    run(PlanInitsConfig(out=every, task=TASK, split=SPLIT, n=4, instances=INSTANCES, oracle_seg=True,
+                        prefer_hand_types="power_wrap,pinch,tripod,hook"))
+    same = read_artifact(every, "dex.inits")
+    for name in ("valid", "hand_type", "grasp_qpos"):
+        np.testing.assert_array_equal(same.load(name), camera.load(name))
+    assert same.header["config"]["prefer_hand_types"] == "power_wrap,pinch,tripod,hook"
+    one = tmp_path / "one.zarr"
+    run(PlanInitsConfig(out=one, task=TASK, split=SPLIT, n=4, instances=INSTANCES, oracle_seg=True,
+                        prefer_hand_types="power_wrap"))
+    preferred = read_artifact(one, "dex.inits")
+    chosen = preferred.load("hand_type")
+    was = camera.load("hand_type") == 0
+    assert (chosen[was] == 0).all() and (chosen == 0).sum() >= was.sum()
+    assert (preferred.load("valid") == camera.load("valid")).all()
+    result = CliRunner().invoke(app, ["plan-inits", "--task", TASK, "--oracle-seg", "--prefer-hand-types",
+                                      "front_pinch", "--out", str(tmp_path / "x.zarr")])
+    assert result.exit_code == 8 and "add them to --hand-types" in result.output
+    assert len(result.output.strip().splitlines()) == 1 and not (tmp_path / "x.zarr").exists()
