@@ -18,6 +18,8 @@ import sys
 from collections.abc import Iterator
 from contextlib import AbstractContextManager, contextmanager
 
+import numpy as np
+
 _LIBC = ctypes.CDLL(None)  # for fflush: C's stdio buffers, not Python's
 
 
@@ -53,6 +55,11 @@ def _import_quietly():
 
 
 p = _import_quietly()
+
+
+def rotation_matrix(quaternion) -> np.ndarray:
+    """(3, 3) rotation of a pybullet quaternion (x, y, z, w)."""
+    return np.asarray(p.getMatrixFromQuaternion(list(quaternion))).reshape(3, 3)
 
 
 @contextmanager

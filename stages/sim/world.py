@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from stages.core.errors import SimulationError
-from stages.sim.bullet import p
+from stages.sim.bullet import p, rotation_matrix
 from stages.sim.cameras import Camera
 from stages.sim.layout import ROBOT_BASE_POS, TABLE_HALF_SIZE_M, PointLabel, check_task
 from stages.sim.objects import ObjectInstance, spawn
@@ -312,7 +312,7 @@ class World:
         state = p.getLinkState(self.object_id, self.functional_link, computeForwardKinematics=True,
                                physicsClientId=self.client)
         pos, quat = np.asarray(state[4]), state[5]
-        rot = np.asarray(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
+        rot = rotation_matrix(quat)
         return pos + rot @ np.asarray(self.instance.goal_point_local) - self.base_pos
 
     def functional_state(self) -> FunctionalState:
@@ -320,7 +320,7 @@ class World:
         c = self.client
         state = p.getLinkState(self.object_id, self.functional_link, computeForwardKinematics=True,
                                physicsClientId=c)
-        rot = np.asarray(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        rot = rotation_matrix(state[5])
         pos = np.asarray(state[4])
         q, qvel = p.getJointState(self.object_id, self.functional_joint, physicsClientId=c)[:2]
         goal = pos + rot @ np.asarray(self.instance.goal_point_local) - self.base_pos
@@ -338,7 +338,7 @@ class World:
         palm = states[0]
         return HandFrames(
             palm_pos=np.asarray(palm[4]) - self.base_pos,
-            palm_rot=np.asarray(p.getMatrixFromQuaternion(palm[5])).reshape(3, 3),
+            palm_rot=rotation_matrix(palm[5]),
             palm_linear=np.asarray(palm[6]),
             palm_angular=np.asarray(palm[7]),
             tips=np.asarray([s[4] for s in states[1:]]) - self.base_pos,
@@ -355,7 +355,7 @@ class World:
         """The functional link's URDF frame now: position and (3, 3) rotation, robot base frame."""
         state = p.getLinkState(self.object_id, self.functional_link, computeForwardKinematics=True,
                                physicsClientId=self.client)
-        rot = np.asarray(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        rot = rotation_matrix(state[5])
         return np.asarray(state[4]) - self.base_pos, rot
 
     def functional_axis(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -26,6 +26,7 @@ import pybullet_data
 
 from stages.core.errors import SimulationError
 from stages.sim.bullet import p as pybullet
+from stages.sim.bullet import rotation_matrix
 from stages.sim.robots.kinematics import (
     ARM_JOINT_NAMES,
     ARM_LINK_NAMES,
@@ -132,7 +133,7 @@ def resolved_urdf(source: Path = ROBOT_URDF) -> Path:
 
 def _pose_matrix(position: Sequence[float], orientation: Sequence[float]) -> np.ndarray:
     pose = np.eye(4)
-    pose[:3, :3] = np.reshape(pybullet.getMatrixFromQuaternion(orientation), (3, 3))
+    pose[:3, :3] = rotation_matrix(orientation)
     pose[:3, 3] = position
     return pose
 

@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from stages.core.errors import ConfigError
-from stages.sim.bullet import p
+from stages.sim.bullet import p, rotation_matrix
 from stages.sim.cameras import Camera, crop_box, rl_camera
 from stages.sim.objects import ObjectInstance, get_instance, instance_count
 from stages.sim.pointcloud import sample_cloud
@@ -294,7 +294,7 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         q, qvel = world.joint_state()
         pos, quat = world.object_pose()
         linear, angular = world.object_velocity()
-        rot = np.asarray(p.getMatrixFromQuaternion(quat.tolist())).reshape(3, 3)
+        rot = rotation_matrix(quat)
         return _SimState(q, qvel, world.hand_frames(), world.functional_state(), pos, rot,
                          world.object_bottom_z(), linear, angular, world.hand_contacts())
 
