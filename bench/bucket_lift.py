@@ -56,13 +56,14 @@ def main() -> None:
         art = read_artifact(path, "dex.inits")
         split = art.meta["split"]
         rows = np.flatnonzero(art.load("valid"))[: args.n]
+        instance, seed, hand_type = (art.load(k) for k in ("instance", "seed", "hand_type"))
         env = make_env("bucket", env_kwargs("bucket", split, "grasp", path, RLSettings().env_options()))
         tally: dict[str, list[tuple[float, float]]] = defaultdict(list)
         try:
             for k in rows:
-                episode = Episode(int(art.load("instance")[k]), int(art.load("seed")[k]), reset_seed=0)
+                episode = Episode(int(instance[k]), int(seed[k]), reset_seed=0)
                 result = run_episode(env, StraightLift(args.speed, args.after), episode)
-                tally[HAND_TYPE_NAMES[int(art.load("hand_type")[k])]].append(
+                tally[HAND_TYPE_NAMES[int(hand_type[k])]].append(
                     (result["success"], result["progress"]))
         finally:
             env.close()

@@ -30,9 +30,9 @@ power_wrap,pinch,tripod,hook,front_pinch --choose palm` chose the front pinch 16
 executed start with the palm 1-4 cm from the lid (the pinch's: 6-9 cm). `--prefer-hand-types`
 (ours) lets the listed types win over the others wherever one of them is collision-free and
 reachable, the rule ordering each group: the bucket's camera choice was a pinch or tripod on the
-bail on 400 of 400 train placements, and these let go of the bail when the arm lifts (4 of 4
-train placements, the hand held at B, the palm driven up at 0.15 m/s), where power wraps hold it
-(4 of 4 lifted it to success).
+bail on 400 of 400 train placements, and these let go of the bail when the arm lifts, where power
+wraps hold it (`bench/bucket_lift.py`, the hand held at B and the palm driven straight up at
+0.15 m/s: 0 of 20 camera-chosen train starts lifted to success, 11 of 13 power wraps).
 
 Writes a `dex.inits` artifact keyed by (instance, placement seed), which the task environments
 read (`init_mode="grasp" | "mgp" | "mgpr"`, `inits_path=`). Placement k depends on k alone, so

@@ -140,9 +140,9 @@ def map_scene(
 def preferred_first(rank: NDArray[np.floating], hand_type: NDArray[np.integer],
                     preferred: tuple[str, ...]) -> NDArray[np.int64]:
     """(K,) a rank that puts the candidates of the ``preferred`` hand types first, each group in
-    the order of ``rank`` (lowest first; ties keep their index order)."""
+    the order of ``rank`` (lowest first; ties keep their index order: lexsort is stable)."""
     other = ~np.isin(hand_type, [int(t) for t in hand_types_named(preferred)])
-    order = np.lexsort((np.arange(len(rank)), np.asarray(rank, np.float64), other))
+    order = np.lexsort((np.asarray(rank, np.float64), other))
     positions = np.empty(len(order), np.int64)
     positions[order] = np.arange(len(order))
     return positions
