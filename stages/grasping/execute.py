@@ -14,7 +14,11 @@ tip goes ``close_speed_mps`` toward the other jaw's tips, for ``close_s``. Flexi
 sweep a pinch's thumb past a lever or a lid. A finger that touches the functional part is
 driven ``squeeze_m`` past where it touched and held there, so the force-capped Allegro motors
 press instead of pushing the part away; the hand types' idle fingers stay at B. After
-``hold_s`` the contacts of the last physics step decide: which finger groups (index ff, middle
+``hold_s``, optionally (``press_s`` > 0), the arm drives the palm out of its face at
+``press_speed_mps`` for ``press_s``, the fingers held, so that a grasp that closed with the palm
+off the part (a pinch on a laptop lid) ends with the palm pressed on it; the arm's targets are
+the env's (``q + qvel * dt`` from the palm Jacobian), so the palm stops where it meets the part.
+Then the contacts of the last physics step decide: which finger groups (index ff, middle
 mf, ring rf, thumb th; the env's grouping, ``FINGER_GROUP_LINKS``) and whether the palm touch
 the functional part. The prior's acceptance check counts two finger groups (DexArt's
 "grasped" also needs the palm near the part, and three groups for the bucket).
@@ -45,7 +49,8 @@ from stages.grasping.collision import ARM_CHECKED_LINKS
 from stages.sim.bullet import p
 from stages.sim.objects import ObjectInstance
 from stages.sim.robots.kinematics import FINGERS
-from stages.sim.tasks.control import ARM_DOF, HAND_DOF, damped_least_squares
+from stages.sim.tasks.config import ControlConfig
+from stages.sim.tasks.control import ARM_DOF, HAND_DOF, arm_qvel, damped_least_squares
 from stages.sim.world import World
 
 N_JOINTS = ARM_DOF + HAND_DOF
@@ -70,6 +75,8 @@ class ExecuteSettings:
         squeeze_m: a finger that touches the functional part is driven this far past where it
             touched (toward the other jaw), so it presses without pushing the part away.
         hold_s: the closed hand is held this long before the contacts are read.
+        press_s: then the palm is driven out of its face (its +x) this long, fingers held; 0: not.
+        press_speed_mps: how fast.
         damping: of the damped least squares that turn palm and fingertip motions into joints.
         knocked_m: the object's base moved farther than this: knocked (over).
         knocked_rad: or turned more than this.
@@ -83,15 +90,18 @@ class ExecuteSettings:
     close_speed_mps: float = 0.08
     squeeze_m: float = 0.01
     hold_s: float = 0.3
+    press_s: float = 0.0
+    press_speed_mps: float = 0.4
     damping: float = 0.05
     knocked_m: float = 0.02
     knocked_rad: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("approach_s", "settle_s", "comply_m", "max_comply_m", "close_s",
-                     "close_speed_mps", "squeeze_m", "hold_s", "damping"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"ExecuteSettings.{name} must be >= 0, got {getattr(self, name)}")
+                     "close_speed_mps", "squeeze_m", "hold_s", "press_s", "press_speed_mps",
+                     "damping"):
+            if not np.isfinite(getattr(self, name)) or getattr(self, name) < 0:
+                raise ConfigError(f"ExecuteSettings.{name} must be a finite number >= 0, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -363,6 +373,15 @@ def execute_grasp(world: World, pregrasp_qpos: ArrayLike, grasp_qpos: ArrayLike,
             targets[joints] = np.clip(q[joints] + damped_least_squares(jac, direction * s.squeeze_m, s.damping),
                                       lower[joints], upper[joints])
             stopped.add(finger)
+
+    # Press: the palm out of its face, as the env's arm action moves it; the fingers held.
+    control_cfg = ControlConfig()
+    for _ in range(steps_of(s.press_s)):
+        q = robot.joint_positions()
+        normal = world.hand_frames().palm_rot[:, 0]
+        twist = np.concatenate([s.press_speed_mps * normal, np.zeros(3)])
+        targets[:ARM_DOF] = q[:ARM_DOF] + arm_qvel(twist, world.palm_jacobian(q), control_cfg) * dt
+        control(targets)
 
     contacts = world.hand_contacts()
     palm_to_goal = float(np.linalg.norm(world.hand_frames().palm_pos - world.goal_point()))

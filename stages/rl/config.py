@@ -94,6 +94,9 @@ class RLSettings:
         hand_action: the env's hand action, "absolute" (DexArt) or "relative" to the start.
         hand_action_scale: the relative action's reach (fraction of each joint's half-range).
         grasp_start: "teleport" or "execute" (close the planned grasp before the first step).
+        grasp_press_s: after closing, the palm driven out of its face this long (s; 0: not), so
+            the episode starts with the palm pressed on the part.
+        grasp_press_mps: the press's speed.
         finger_target: what r_finger measures each fingertip's distance to: "goal_point" (the
             part's red ball, as the paper) or "part_surface" (the closest point of the
             functional part).
@@ -135,6 +138,8 @@ class RLSettings:
     hand_action: str = "relative"
     hand_action_scale: float = 0.5
     grasp_start: str = "execute"
+    grasp_press_s: float = 0.0
+    grasp_press_mps: float = 0.4
     finger_target: str = "part_surface"
     grasp_bonus: float = 1.0
     grasp_bonus_scale: str = "progress"
@@ -178,7 +183,8 @@ class RLSettings:
     def env_options(self) -> dict[str, Any]:
         """The `EnvConfig` fields these settings fix (the init mode and split come per env)."""
         return {"hand_action": self.hand_action, "hand_action_scale": self.hand_action_scale,
-                "grasp_start": self.grasp_start, "horizon": self.horizon,
+                "grasp_start": self.grasp_start, "grasp_press_s": self.grasp_press_s,
+                "grasp_press_mps": self.grasp_press_mps, "horizon": self.horizon,
                 "solver_iterations": self.solver_iterations,
                 "reward": RewardConfig(finger_target=self.finger_target,
                                        grasp_bonus=self.grasp_bonus,

@@ -352,6 +352,27 @@ def test_the_executed_grasp_start_holds_the_part_and_a_zero_relative_action_keep
     assert held["absolute"][1] > 0.3, held  # mid-range targets: the grasp is thrown away
 
 
+def test_the_grasp_press_starts_the_episode_with_the_palm_pushed_out_of_its_face(planned):
+    """grasp_press_s > 0: after the hand closes, the palm is driven along its face normal; the
+    episode starts with the palm nearer the lid (here 9.6 -> 3.4 cm, moved 6.7 cm along its
+    normal), the fingers still on it."""
+    starts = {}
+    for press in (0.0, 0.3):
+        env = make("laptop", instances=(0, 1), init_mode="grasp", inits_path=planned,
+                   grasp_start="execute", hand_action="relative", grasp_press_s=press).unwrapped
+        _, info = env.reset(seed=0, options={"instance": 0, "placement_seed": 0})
+        frames = env.world.hand_frames()
+        starts[press] = (frames.palm_pos, frames.palm_rot[:, 0],
+                         float(env._tip_part_distances(palm=True)[4]), info["finger_groups"])
+        env.close()
+    (pos0, normal0, palm_gap0, _), (pos1, _, palm_gap1, groups1) = starts[0.0], starts[0.3]
+    assert float(np.dot(pos1 - pos0, normal0)) > 0.005, starts  # moved out of the palm face
+    assert palm_gap1 < palm_gap0, starts
+    assert groups1 >= 2, starts
+    with pytest.raises(ConfigError, match="grasp_press_s"):
+        make("laptop", grasp_press_s=float("nan"))
+
+
 def test_relative_hand_targets_are_the_start_plus_the_scaled_half_range(planned):
     env = make("laptop", instances=(0, 1), init_mode="grasp", inits_path=planned,
                hand_action="relative", hand_action_scale=0.25).unwrapped

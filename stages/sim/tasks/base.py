@@ -269,11 +269,13 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     def _execute_grasp(self, row: int) -> NDArray[np.float64]:
         """Approach and close the planned grasp of inits row ``row`` (``grasp_start="execute"``);
         return the hand's joint targets at the end, the start of the relative hand action."""
-        from stages.grasping.execute import execute_grasp
+        from stages.grasping.execute import ExecuteSettings, execute_grasp
 
         inits = self.inits
+        settings = ExecuteSettings(press_s=self.cfg.grasp_press_s,
+                                   press_speed_mps=self.cfg.grasp_press_mps)
         done = execute_grasp(self.world, inits.pregrasp_qpos[row], inits.qpos["grasp"][row],
-                             int(inits.hand_type[row]))
+                             int(inits.hand_type[row]), settings)
         return np.clip(np.asarray(done.targets[ARM_DOF:]), self._hand_lower, self._hand_upper)
 
     def _hand_targets(self, a: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -242,6 +242,10 @@ class EnvConfig:
             pre-grasp, approach and close the hand on the part as `stages.grasping.execute`
             does, in the env's physics, before the episode's first step; about 75 control steps
             that are not counted as env steps).
+        grasp_press_s: with "execute", after the hand closes, the arm drives the palm out of its
+            face this long (the fingers held), so the episode starts with the palm pressed on
+            the part; 0: no press. Not counted as env steps.
+        grasp_press_mps: the press's palm speed.
     """
 
     split: str = "train"
@@ -264,12 +268,16 @@ class EnvConfig:
     hand_action: str = "absolute"
     hand_action_scale: float = 0.5
     grasp_start: str = "teleport"
+    grasp_press_s: float = 0.0
+    grasp_press_mps: float = 0.4
 
     def __post_init__(self) -> None:
         check_split(self.split)
         check_choice("hand_action", self.hand_action, HAND_ACTIONS)
         check_choice("grasp_start", self.grasp_start, GRASP_STARTS)
         check_range("hand_action_scale", self.hand_action_scale, low=0.0, high=2.0, low_open=True)
+        check_range("grasp_press_s", self.grasp_press_s, low=0.0, high=10.0)
+        check_range("grasp_press_mps", self.grasp_press_mps, low=0.0, high=1.0)
         check_range("max_object_speed_mps", self.max_object_speed_mps, low=0.0, low_open=True)
         check_range("max_joint_speed_radps", self.max_joint_speed_radps, low=0.0, low_open=True)
         check_choice("workspace", self.workspace, WORKSPACES)
