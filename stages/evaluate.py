@@ -17,8 +17,10 @@ Each episode's env draws come from `--seed`, the episode's object and placement,
 command gives the same numbers, and 1 or N `--workers` give the same numbers; `--shard i/n`
 plays the i-th of n contiguous parts of the episode list, and `--merge` joins the shards into
 the artifact one run would have written (the same content hash). Writes a
-`dex.eval` artifact (per episode: object, placement, success, final progress, return, length;
-per-object and per-task success in meta) and prints the table.
+`dex.eval` artifact (per episode: object, placement, the planned grasp's hand type, success,
+final progress, return, length; per-object, per-hand-type and per-task success in meta) and
+prints the table. Success by the start's hand type says what the prior's choice costs: the
+bucket's power wraps on the bail lift, its pinches and tripods let go (bench/bucket_lift.py).
 """
 
 from __future__ import annotations
@@ -38,8 +40,8 @@ from stages.core.errors import (
 )
 
 # Per-episode arrays of a dex.eval artifact (its "episode" axis).
-EPISODE_ARRAYS = ("instance", "placement_seed", "reset_seed", "planned", "success", "progress",
-                  "return", "length", "grasped")
+EPISODE_ARRAYS = ("instance", "placement_seed", "reset_seed", "planned", "hand_type", "success",
+                  "progress", "return", "length", "grasped")
 # What every shard of one evaluation shares (meta keys).
 _IDENTITY = ("task", "init_mode", "split", "workspace", "seed", "run_steps", "run_seed",
              "episodes_total", "objects", "trained_on_objects", "run_hash", "inits_hash")
@@ -104,10 +106,12 @@ def run(cfg: EvaluateConfig) -> Path:
     start, stop = m["episode_range"]
     part = "" if (start, stop) == (0, m["episodes_total"]) else (
         f" (episodes {start}..{stop - 1} of {m['episodes_total']})")
+    types = "; ".join(f"{name} {v['success']:.2f} of {v['episodes']}"
+                      for name, v in m.get("per_hand_type_success", {}).items())
     typer.echo(f"wrote {cfg.out}: {m['task']} {m['init_mode']} ({m['run_steps']} steps, seed "
                f"{m['run_seed']}) on {m['episodes']} {m['split']} episodes{part} ({m['workspace']} "
                f"workspace): success {m['success']:.3f}, mean final progress {m['progress']:.3f}; "
-               f"per object {rows}")
+               f"per object {rows}" + (f"; per start hand type {types}" if types else ""))
     return cfg.out
 
 
@@ -152,6 +156,7 @@ def _evaluate(cfg: EvaluateConfig):
         "placement_seed": np.array([e.placement_seed for e in episodes], dtype=np.int32),
         "reset_seed": np.array([e.reset_seed for e in episodes], dtype=np.int64),
         "planned": np.array([e.planned for e in episodes], dtype=bool),
+        "hand_type": np.array([e.hand_type for e in episodes], dtype=np.int8),
         "success": results["success"] > 0.5,
         "progress": results["progress"],
         "return": results["return"],
@@ -174,16 +179,22 @@ def _write(cfg: EvaluateConfig, identity: dict, arrays: dict, covered: tuple[int
 
     from stages.core.artifacts import ArtifactWriter, read_artifact
     from stages.core.schemas import EVAL
+    from stages.grasping.hand_map import HandType
 
-    success, instance = arrays["success"], arrays["instance"]
+    success, instance, hand_type = arrays["success"], arrays["instance"], arrays["hand_type"]
     per_object = {int(i): float(success[instance == i].mean()) for i in np.unique(instance)}
+    # Episodes whose start is a planned grasp, by its hand type (none for the fixed start).
+    per_type = {HandType(int(t)).name.lower(): {"episodes": int((hand_type == t).sum()),
+                                                "success": float(success[hand_type == t].mean())}
+                for t in np.unique(hand_type) if t >= 0}
     with ArtifactWriter(cfg.out, schema=EVAL.name, stage="evaluate", config=cfg, inputs=inputs,
                         overwrite=cfg.overwrite) as w:
         for name in EPISODE_ARRAYS:
             w.array(name, arrays[name], dims=("episode",))
         w.meta.update(identity, episode_range=list(covered), episodes=len(success),
                       success=float(success.mean()), planned=float(arrays["planned"].mean()),
-                      per_object_success=per_object, progress=float(arrays["progress"].mean()))
+                      per_object_success=per_object, per_hand_type_success=per_type,
+                      progress=float(arrays["progress"].mean()))
     return read_artifact(cfg.out, EVAL.name)
 
 

@@ -37,6 +37,7 @@ class Episode:
     placement_seed: int
     reset_seed: int
     planned: bool = True  # the grasp prior found a grasp for this placement (grasp-based modes)
+    hand_type: int = -1  # the planned grasp's HandType (grasp-based modes); -1: none
 
 
 def episodes_for(task: str, split: str, init_mode: str, inits: Path | None, per_object: int,
@@ -72,7 +73,8 @@ def episodes_for(task: str, split: str, init_mode: str, inits: Path | None, per_
         for r in rows[:per_object]:
             s = int(grasps.seed[r])
             planned = bool(grasps.valid[r]) or not grasp_based
-            episodes.append(Episode(i, s, _reset_seed(seed, i, s), planned))
+            hand_type = int(grasps.hand_type[r]) if grasp_based and grasps.valid[r] else -1
+            episodes.append(Episode(i, s, _reset_seed(seed, i, s), planned, hand_type))
     return episodes
 
 

@@ -16,6 +16,7 @@ from typer.testing import CliRunner
 
 from stages.cli import app
 from stages.core.artifacts import read_artifact
+from stages.grasping.hand_map import HandType
 
 runner = CliRunner()
 TINY = ["--horizon", "20", "--n-envs", "2", "--n-steps", "100", "--batch-size", "100",
@@ -130,7 +131,7 @@ def test_kill_9_then_resume_gives_an_unbroken_curve(inits, tmp_path):
     assert state.meta["steps"] == 800 and steps == list(range(0, 801, 200)), (killed_at, steps)
 
 
-def test_evaluate_is_deterministic_and_the_same_for_any_worker_count(tiny_run, tmp_path):
+def test_evaluate_is_deterministic_and_the_same_for_any_worker_count(tiny_run, inits, tmp_path):
     """The same command twice, 1 or 2 workers, and two --shard halves --merge'd: one content
     hash (the second run of the same seed is the sharded one)."""
     outs = []
@@ -140,6 +141,19 @@ def test_evaluate_is_deterministic_and_the_same_for_any_worker_count(tiny_run, t
                                      "--workers", str(workers), "--out", str(out)])
         assert result.exit_code == 0, result.output
         outs.append(read_artifact(out, "dex.eval"))
+    # Each episode records its start's hand type (the test inits' row), and meta splits by it.
+    plan = read_artifact(inits["test"], "dex.inits")
+    planned_type = {(int(i), int(s)): int(t) if v else -1 for i, s, t, v in zip(
+        plan.load("instance"), plan.load("seed"), plan.load("hand_type"), plan.load("valid"), strict=True)}
+    ev = outs[0]
+    types = ev.load("hand_type")
+    assert types.tolist() == [planned_type[(int(i), int(s))] for i, s in
+                              zip(ev.load("instance"), ev.load("placement_seed"), strict=True)]
+    per_type = ev.meta["per_hand_type_success"]
+    assert sum(v["episodes"] for v in per_type.values()) == int((types >= 0).sum()) > 0
+    for name, v in per_type.items():
+        chosen = types == HandType[name.upper()]
+        assert v["success"] == pytest.approx(float(ev.load("success")[chosen].mean()))
     for i in (1, 0):  # any order
         result = runner.invoke(app, ["evaluate", str(tiny_run), "--episodes-per-object", "1",
                                      "--workers", "1", "--shard", f"{i}/2",
