@@ -14,6 +14,10 @@ MAX_MINUTES=${MAX_MINUTES:-0}
 for task in "$@"; do
   r=results/$task
   case $task in bucket|faucet) steps=${STEPS:-400000} ;; *) steps=${STEPS:-100000} ;; esac
+  # The laptop's grasp start ends with the palm pressed toward the lid (its success needs the
+  # palm on it; the planned pinches close with the palm 5-10 cm off): README "Choices".
+  extra=()
+  case $task in laptop) extra=(--grasp-press-s 0.3) ;; esac
   for mode in $MODES; do
     for seed in $SEEDS; do
       out=$r/runs/$mode-$seed.zarr
@@ -24,7 +28,7 @@ for task in "$@"; do
       fi
       $DEX train --task $task --init $mode --inits $r/inits-train.zarr --test-inits $r/inits-test.zarr \
         --backbone $r/backbone.zarr --steps $steps --seed $seed --eval-every 10000 --eval-episodes 2 \
-        --max-minutes $MAX_MINUTES $resume --out $out
+        --max-minutes $MAX_MINUTES $resume "${extra[@]}" --out $out
     done
   done
 done
