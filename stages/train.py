@@ -195,6 +195,7 @@ def cli(
     grasp_start: Annotated[str, typer.Option(help="Grasp start: execute (close on the part) or teleport.")] = RLSettings.grasp_start,
     grasp_press_s: Annotated[float, typer.Option(help="After the grasp closes, press the palm out of its face this long (s; 0: no press).")] = RLSettings.grasp_press_s,
     grasp_press_mps: Annotated[float, typer.Option(help="The press's palm speed (m/s).")] = RLSettings.grasp_press_mps,
+    twist_origin: Annotated[str, typer.Option(help="The action's turns about: palm (DexArt) or part_axis (the functional joint's axis).")] = RLSettings.twist_origin,
     finger_target: Annotated[str, typer.Option(help="r_finger's target: goal_point or part_surface.")] = RLSettings.finger_target,
     grasp_bonus: Annotated[float, typer.Option(help="Reward per step while 'grasped' holds (0: the paper's).")] = RLSettings.grasp_bonus,
     grasp_bonus_scale: Annotated[str, typer.Option(help="Grasp bonus: flat, or progress (times the task's progress).")] = RLSettings.grasp_bonus_scale,
@@ -216,7 +217,8 @@ def cli(
         norm_reward=norm_reward, update_threads=update_threads,
         rollout_threads=rollout_threads, gather_max=gather_max, pick_bf16=pick_bf16,
         hand_action=hand_action, hand_action_scale=hand_action_scale, grasp_start=grasp_start,
-        grasp_press_s=grasp_press_s, grasp_press_mps=grasp_press_mps, finger_target=finger_target, grasp_bonus=grasp_bonus, grasp_bonus_scale=grasp_bonus_scale,
+        grasp_press_s=grasp_press_s, grasp_press_mps=grasp_press_mps,
+        twist_origin=twist_origin, finger_target=finger_target, grasp_bonus=grasp_bonus, grasp_bonus_scale=grasp_bonus_scale,
         palm_weight=palm_weight, palm_lambda=palm_lambda, palm_bonus=palm_bonus, progress_gate=progress_gate,
         palm_frame=palm_frame, horizon=horizon, solver_iterations=solver_iterations,
         workspace=workspace)

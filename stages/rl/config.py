@@ -97,6 +97,8 @@ class RLSettings:
         grasp_press_s: after closing, the palm driven out of its face this long (s; 0: not), so
             the episode starts with the palm pressed on the part.
         grasp_press_mps: the press's speed.
+        twist_origin: "palm" (DexArt) or "part_axis": the action's angular velocity turns the
+            palm about the functional joint's axis (see `EnvConfig`).
         finger_target: what r_finger measures each fingertip's distance to: "goal_point" (the
             part's red ball, as the paper) or "part_surface" (the closest point of the
             functional part).
@@ -140,6 +142,7 @@ class RLSettings:
     grasp_start: str = "execute"
     grasp_press_s: float = 0.0
     grasp_press_mps: float = 0.4
+    twist_origin: str = "palm"
     finger_target: str = "part_surface"
     grasp_bonus: float = 1.0
     grasp_bonus_scale: str = "progress"
@@ -184,7 +187,8 @@ class RLSettings:
         """The `EnvConfig` fields these settings fix (the init mode and split come per env)."""
         return {"hand_action": self.hand_action, "hand_action_scale": self.hand_action_scale,
                 "grasp_start": self.grasp_start, "grasp_press_s": self.grasp_press_s,
-                "grasp_press_mps": self.grasp_press_mps, "horizon": self.horizon,
+                "grasp_press_mps": self.grasp_press_mps, "twist_origin": self.twist_origin,
+                "horizon": self.horizon,
                 "solver_iterations": self.solver_iterations,
                 "reward": RewardConfig(finger_target=self.finger_target,
                                        grasp_bonus=self.grasp_bonus,

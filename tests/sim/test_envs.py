@@ -373,6 +373,37 @@ def test_the_grasp_press_starts_the_episode_with_the_palm_pushed_out_of_its_face
         make("laptop", grasp_press_s=float("nan"))
 
 
+def test_a_turn_about_the_part_axis_carries_the_palm_around_the_hinge():
+    """twist_origin="part_axis": a pure angular action turns the palm about the functional
+    joint's axis line (it travels on a circle about it); "palm" turns it in place."""
+    moved, radius = {}, {}
+    for origin in ("palm", "part_axis"):
+        env = make("laptop", twist_origin=origin).unwrapped
+        env.reset(seed=0, options={"instance": 0, "placement_seed": 0})
+        point, axis = env.world.functional_axis()
+
+        def off_axis(x, point=point, axis=axis):
+            r = x - point
+            return float(np.linalg.norm(r - np.dot(r, axis) * axis))
+
+        start = env.world.hand_frames().palm_pos
+        a = np.zeros(22)
+        a[3:6] = 0.5 * axis
+        for _ in range(10):
+            env.step(a)
+        end = env.world.hand_frames().palm_pos
+        moved[origin] = float(np.linalg.norm(end - start))
+        radius[origin] = (off_axis(start), off_axis(end))
+        env.close()
+    r0, r1 = radius["part_axis"]
+    # 0.5 rad/s for 0.2 s about an axis r0 away: an arc of about 0.1 * r0
+    assert moved["part_axis"] == pytest.approx(0.1 * r0, rel=0.35), (moved, radius)
+    assert abs(r1 - r0) < 0.2 * moved["part_axis"], (moved, radius)
+    assert moved["palm"] < 0.25 * moved["part_axis"], (moved, radius)
+    with pytest.raises(DexError, match="twist_origin"):
+        make("laptop", twist_origin="elbow")
+
+
 def test_relative_hand_targets_are_the_start_plus_the_scaled_half_range(planned):
     env = make("laptop", instances=(0, 1), init_mode="grasp", inits_path=planned,
                hand_action="relative", hand_action_scale=0.25).unwrapped

@@ -229,7 +229,11 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         a = check_action(action)
         world, prev = self.world, self._sim
         jacobian = world.palm_jacobian(prev.q)
-        qvel = arm_qvel(twist_from_action(a, self.cfg.control), jacobian, self.cfg.control)
+        twist = twist_from_action(a, self.cfg.control)
+        if self.cfg.twist_origin == "part_axis":  # turn about the functional joint's axis line
+            point, _ = world.functional_axis()
+            twist[:3] += np.cross(twist[3:], prev.hand.palm_pos - point)
+        qvel = arm_qvel(twist, jacobian, self.cfg.control)
         targets = np.concatenate([prev.q[:ARM_DOF] + qvel * self._dt,
                                   self._hand_targets(a)])
         self.t += 1

@@ -78,6 +78,7 @@ INIT_MODES: tuple[str, ...] = ("fixed", "grasp", "mgp", "mgpr")
 WORKSPACES: tuple[str, ...] = ("normal", "big")
 HAND_ACTIONS: tuple[str, ...] = ("absolute", "relative")
 GRASP_STARTS: tuple[str, ...] = ("teleport", "execute")
+TWIST_ORIGINS: tuple[str, ...] = ("palm", "part_axis")
 FINGER_TARGETS: tuple[str, ...] = ("goal_point", "part_surface")
 GRASP_BONUS_SCALES: tuple[str, ...] = ("flat", "progress")
 PROGRESS_GATES: tuple[str, ...] = ("none", "fingers", "grasped")
@@ -246,6 +247,10 @@ class EnvConfig:
             face this long (the fingers held), so the episode starts with the palm pressed on
             the part; 0: no press. Not counted as env steps.
         grasp_press_mps: the press's palm speed.
+        twist_origin: where the action's angular velocity turns the palm about: "palm" (DexArt:
+            palm_center, the twist as it is) or "part_axis" (ours: the functional joint's axis
+            line, the linear part gaining omega x (palm - axis point)), so that a constant
+            action about the hinge turns the hand rigidly with a lid or lever.
     """
 
     split: str = "train"
@@ -270,11 +275,13 @@ class EnvConfig:
     grasp_start: str = "teleport"
     grasp_press_s: float = 0.0
     grasp_press_mps: float = 0.4
+    twist_origin: str = "palm"
 
     def __post_init__(self) -> None:
         check_split(self.split)
         check_choice("hand_action", self.hand_action, HAND_ACTIONS)
         check_choice("grasp_start", self.grasp_start, GRASP_STARTS)
+        check_choice("twist_origin", self.twist_origin, TWIST_ORIGINS)
         check_range("hand_action_scale", self.hand_action_scale, low=0.0, high=2.0, low_open=True)
         check_range("grasp_press_s", self.grasp_press_s, low=0.0, high=10.0)
         check_range("grasp_press_mps", self.grasp_press_mps, low=0.0, high=1.0)
