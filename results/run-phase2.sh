@@ -14,10 +14,7 @@ MAX_MINUTES=${MAX_MINUTES:-0}
 for task in "$@"; do
   r=results/$task
   case $task in bucket|faucet) steps=${STEPS:-400000} ;; *) steps=${STEPS:-100000} ;; esac
-  # The laptop's grasp start ends with the palm pressed toward the lid (its success needs the
-  # palm on it; the planned pinches close with the palm 5-10 cm off): README "Choices".
-  extra=()
-  case $task in laptop) extra=(--grasp-press-s 0.3) ;; esac
+  extra=()  # per-task dex train flags (none now)
   for mode in $MODES; do
     for seed in $SEEDS; do
       out=$r/runs/$mode-$seed.zarr
