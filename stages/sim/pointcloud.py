@@ -253,16 +253,19 @@ def _sample_triangles(
     """``count`` independent area-uniform samples on (F, 3, 3) triangles, with face normals.
 
     The normals point outward for consistently wound meshes. As the samples are independent,
-    any prefix of them is itself an area-uniform sample.
+    any prefix of them is itself an area-uniform sample. Sample i takes the generator's doubles
+    3i to 3i + 2, so drawing n then m samples gives the n + m of one draw: a sensor whose links
+    grew in steps (cameras seen earlier) renders what a fresh one does.
     """
     edge1 = triangles[:, 1] - triangles[:, 0]
     edge2 = triangles[:, 2] - triangles[:, 0]
     cross = np.cross(edge1, edge2)
     double_area = np.linalg.norm(cross, axis=1)
-    face = np.searchsorted(np.cumsum(double_area), rng.random(count) * double_area.sum())
+    u = rng.random((count, 3))
+    face = np.searchsorted(np.cumsum(double_area), u[:, 0] * double_area.sum())
     face = np.minimum(face, len(triangles) - 1)
     # Folding the unit square onto the triangle keeps the density uniform.
-    a, b = rng.random((2, count))
+    a, b = u[:, 1].copy(), u[:, 2].copy()
     flip = a + b > 1.0
     a[flip], b[flip] = 1.0 - a[flip], 1.0 - b[flip]
     points = triangles[face, 0] + a[:, None] * edge1[face] + b[:, None] * edge2[face]

@@ -355,6 +355,20 @@ def test_samples_grow_for_a_finer_camera_and_stay_deterministic(scene: Scene) ->
     assert np.median(_nn(points, ref)[0]) < 3e-3
 
 
+def test_a_sensor_grown_by_earlier_cameras_renders_what_a_fresh_one_does(scene: Scene) -> None:
+    """The samples a frame uses do not depend on the cameras seen before (an env keeps its
+    sensor across episodes, so its clouds must not depend on the episodes before)."""
+    kwargs = dict(client=scene.client, robot_base_pos=BASE_POS, points_per_m2=2000.0, seed=3)
+    seasoned = CloudSensor(scene.bodies(), **kwargs)
+    seasoned.render(_camera("rl"))  # grows the links it sees, partly
+    partly = seasoned.num_samples
+    points, labels = seasoned.render(_camera("initial"))
+    assert seasoned.num_samples > partly > CloudSensor(scene.bodies(), **kwargs).num_samples
+    fresh_points, fresh_labels = CloudSensor(scene.bodies(), **kwargs).render(_camera("initial"))
+    np.testing.assert_array_equal(points, fresh_points)
+    np.testing.assert_array_equal(labels, fresh_labels)
+
+
 def test_shape_cache_reloads_an_edited_mesh_file(tmp_path: Path) -> None:
     mesh = tmp_path / "part.obj"
     tetra = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n"
