@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from stages.core.errors import ConfigError
+from stages.core.errors import ConfigError, check_range
 from stages.grasping.collision import ARM_CHECKED_LINKS
 from stages.sim.bullet import p
 from stages.sim.objects import ObjectInstance
@@ -100,8 +100,7 @@ class ExecuteSettings:
         for name in ("approach_s", "settle_s", "comply_m", "max_comply_m", "close_s",
                      "close_speed_mps", "squeeze_m", "hold_s", "press_s", "press_speed_mps",
                      "damping"):
-            if not np.isfinite(getattr(self, name)) or getattr(self, name) < 0:
-                raise ConfigError(f"ExecuteSettings.{name} must be a finite number >= 0, got {getattr(self, name)}")
+            check_range(f"ExecuteSettings.{name}", getattr(self, name), low=0.0)
 
 
 @dataclass(frozen=True)

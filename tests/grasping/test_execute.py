@@ -106,7 +106,7 @@ def test_an_invalid_plan_is_refused(world_for) -> None:
         execute_grasp(world, np.full(22, np.nan), plan.grasp_qpos)
     with pytest.raises(ConfigError, match="22 finite joint values"):
         execute_grasp(world, plan.pregrasp_qpos, plan.grasp_qpos[:6])
-    with pytest.raises(ConfigError, match="must be a finite number >= 0"):
+    with pytest.raises(ConfigError, match="must be >= 0"):
         ExecuteSettings(close_s=-1.0)
     with pytest.raises(ConfigError, match="press_s must be a finite number"):
         ExecuteSettings(press_s=float("nan"))
