@@ -46,7 +46,8 @@ this machine; README "Phase two" for the runs behind each choice):
 * ``grasp_press_s`` 0 and ``twist_origin`` "palm" (off): the laptop's palm pressed toward the
   lid before the first step (0.3 s) gave 8.3 % of 120 test episodes at 100 k, and with the
   action's turns about the hinge 7.5 %, against 12.5 % without either (results/choices/), though
-  a fixed hinge turn from the pressed start succeeds on 3-4 of 10 train placements.
+  a fixed hinge turn from the pressed start succeeds on 3-4 of 10 train placements
+  (bench/laptop_hinge.py).
 * ``palm_frame`` "task" (the bucket's r_palm against its body, not its bail): the scripted
   bucket solution, which keeps the palm's orientation while the bail turns in its hook, paid
   -159 of r_palm over an episode against the bail, and the bucket run learned to leave the
