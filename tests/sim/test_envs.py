@@ -19,7 +19,7 @@ from stages.sim.layout import TASKS
 from stages.sim.objects import N_INSTANCES
 from stages.sim.tasks import ENV_IDS, REGISTERED_ENVS, env_class, register_envs
 from stages.sim.tasks.base import REWARD_TERMS
-from stages.sim.tasks.config import RewardConfig
+from stages.sim.tasks.config import ControlConfig, RewardConfig
 from stages.sim.tasks.scripted import write_scripted_inits
 
 torch.set_num_threads(1)
@@ -357,18 +357,24 @@ def test_the_grasp_press_starts_the_episode_with_the_palm_pushed_out_of_its_face
     episode starts with the palm nearer the lid (here 9.6 -> 3.4 cm, moved 6.7 cm along its
     normal), the fingers still on it."""
     starts = {}
-    for press in (0.0, 0.3):
+    slow = ControlConfig(max_arm_qvel_radps=0.05)
+    for key, press, control in ((0.0, 0.0, ControlConfig()), (0.3, 0.3, ControlConfig()),
+                                ("slow", 0.3, slow)):
         env = make("laptop", instances=(0, 1), init_mode="grasp", inits_path=planned,
-                   grasp_start="execute", hand_action="relative", grasp_press_s=press).unwrapped
+                   grasp_start="execute", hand_action="relative", grasp_press_s=press,
+                   control=control).unwrapped
         _, info = env.reset(seed=0, options={"instance": 0, "placement_seed": 0})
         frames = env.world.hand_frames()
-        starts[press] = (frames.palm_pos, frames.palm_rot[:, 0],
-                         float(env._tip_part_distances(palm=True)[4]), info["finger_groups"])
+        starts[key] = (frames.palm_pos, frames.palm_rot[:, 0],
+                       float(env._tip_part_distances(palm=True)[4]), info["finger_groups"])
         env.close()
     (pos0, normal0, palm_gap0, _), (pos1, _, palm_gap1, groups1) = starts[0.0], starts[0.3]
-    assert float(np.dot(pos1 - pos0, normal0)) > 0.005, starts  # moved out of the palm face
+    pushed = float(np.dot(pos1 - pos0, normal0))
+    assert pushed > 0.005, starts  # moved out of the palm face
     assert palm_gap1 < palm_gap0, starts
     assert groups1 >= 2, starts
+    # The press moves the arm within the env's own joint-speed limit (EnvConfig.control).
+    assert float(np.dot(starts["slow"][0] - pos0, normal0)) < 0.5 * pushed, starts
     with pytest.raises(ConfigError, match="grasp_press_s"):
         make("laptop", grasp_press_s=float("nan"))
 

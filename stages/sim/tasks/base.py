@@ -279,7 +279,7 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         settings = ExecuteSettings(press_s=self.cfg.grasp_press_s,
                                    press_speed_mps=self.cfg.grasp_press_mps)
         done = execute_grasp(self.world, inits.pregrasp_qpos[row], inits.qpos["grasp"][row],
-                             int(inits.hand_type[row]), settings)
+                             int(inits.hand_type[row]), settings, self.cfg.control)
         return np.clip(np.asarray(done.targets[ARM_DOF:]), self._hand_lower, self._hand_upper)
 
     def _hand_targets(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
