@@ -204,6 +204,8 @@ def cli(
     palm_bonus: Annotated[float, typer.Option(help="Reward per step with the palm on the part, times progress (laptop, faucet).")] = RLSettings.palm_bonus,
     progress_gate: Annotated[str, typer.Option(help="Progress pays: always (none), while fingers hold the part (fingers), or grasped.")] = RLSettings.progress_gate,
     palm_frame: Annotated[str, typer.Option(help="What r_palm holds the palm's turn to: task (the part; the bucket's base), part or base.")] = RLSettings.palm_frame,
+    completion: Annotated[str, typer.Option(help="Completion bonus delta (H - t): per_step (each success step, the episode runs on) or terminal (once; the episode ends at success, as DexArt's laptop and faucet).")] = RLSettings.completion,
+    completion_delta: Annotated[float, typer.Option(help="delta of the completion bonus (DexArt's laptop and faucet: 1.2, terminal).")] = RLSettings.completion_delta,
     horizon: Annotated[int, typer.Option(help="Env steps per episode.")] = RLSettings.horizon,
     solver_iterations: Annotated[int, typer.Option(help="pybullet solver iterations.")] = RLSettings.solver_iterations,
     workspace: Annotated[str, typer.Option(help="Placement area: normal or big (16x).")] = RLSettings.workspace,
@@ -220,7 +222,8 @@ def cli(
         grasp_press_s=grasp_press_s, grasp_press_mps=grasp_press_mps,
         twist_origin=twist_origin, finger_target=finger_target, grasp_bonus=grasp_bonus, grasp_bonus_scale=grasp_bonus_scale,
         palm_weight=palm_weight, palm_lambda=palm_lambda, palm_bonus=palm_bonus, progress_gate=progress_gate,
-        palm_frame=palm_frame, horizon=horizon, solver_iterations=solver_iterations,
+        palm_frame=palm_frame, completion=completion, completion_delta=completion_delta,
+        horizon=horizon, solver_iterations=solver_iterations,
         workspace=workspace)
     run(TrainConfig(task=task, out=out, init=init, inits=inits, test_inits=test_inits,
                     backbone=backbone, steps=steps, seed=seed, eval_every=eval_every,

@@ -68,7 +68,8 @@ from stages.sim.tasks.config import INIT_MODES, EnvConfig, RewardConfig, check_c
 
 # What a setting added later meant in runs stored before it (their behaviour then).
 _ABSENT: dict[str, Any] = {"grasp_bonus": 0.0, "grasp_bonus_scale": "flat", "palm_weight": 1.0,
-                           "palm_lambda": -0.03, "palm_bonus": 0.0, "progress_gate": "none", "palm_frame": "part"}
+                           "palm_lambda": -0.03, "palm_bonus": 0.0, "progress_gate": "none", "palm_frame": "part",
+                           "completion": "per_step", "completion_delta": 0.01}
 
 
 @dataclass(frozen=True)
@@ -120,6 +121,10 @@ class RLSettings:
             (while the grasp rule's number of finger groups touch the part) or "grasped".
         palm_frame: what r_palm holds the palm's turn to: "task" (the functional part; the
             bucket's base, whose bail turns in the hook), "part" or "base".
+        completion: how r_co's completion bonus delta (H_s - H_c) pays: "per_step" (on every
+            step that succeeds; the episode runs on) or "terminal" (once: the episode ends at
+            its first success, as DexArt's laptop and faucet envs).
+        completion_delta: delta.
         horizon: env steps per episode (DexArt 250).
         solver_iterations: pybullet solver iterations per physics step.
         workspace: placement area while training: "normal" or "big" (16x).
@@ -156,6 +161,8 @@ class RLSettings:
     palm_bonus: float = 1.0
     progress_gate: str = "none"
     palm_frame: str = "task"
+    completion: str = "per_step"
+    completion_delta: float = 0.01
     horizon: int = 250
     solver_iterations: int = 50
     workspace: str = "normal"
@@ -202,7 +209,9 @@ class RLSettings:
                                        palm_lambda=self.palm_lambda,
                                        palm_bonus=self.palm_bonus,
                                        progress_gate=self.progress_gate,
-                                       palm_frame=self.palm_frame)}
+                                       palm_frame=self.palm_frame,
+                                       completion=self.completion,
+                                       completion_delta=self.completion_delta)}
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> RLSettings:

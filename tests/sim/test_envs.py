@@ -160,6 +160,40 @@ def test_reward_is_the_weighted_sum_of_the_reported_terms():
     env.close()
 
 
+def test_a_terminal_completion_ends_the_episode_at_its_first_success_and_pays_once(inits):
+    """completion="terminal" (DexArt's laptop and faucet envs): the scripted laptop episode
+    terminates at the step where it first succeeds, which pays delta (H - t) once; with
+    "per_step" the same episode (same seed, same steps) succeeds at the same step and runs on."""
+    from stages.sim.tasks.scripted import ScriptedController
+
+    first = {}
+    for completion in ("per_step", "terminal"):
+        env = make("laptop", instances=(0, 1), init_mode="grasp", inits_path=inits["laptop"],
+                   reward=RewardConfig(completion=completion, completion_delta=1.2))
+        controller = ScriptedController(env)
+        obs, _ = env.reset(options={"instance": 0, "placement_seed": 0})
+        controller.reset()
+        steps = []
+        for _ in range(250):
+            obs, reward, terminated, truncated, info = env.step(controller(obs))
+            steps.append((info["success"], terminated, truncated, info["completion_bonus"]))
+            if terminated or truncated or (completion == "per_step" and len(steps) > 5
+                                           and any(s[0] for s in steps[:-5])):
+                break
+        env.close()
+        first[completion] = next(t for t, s in enumerate(steps, 1) if s[0])
+        if completion == "terminal":
+            assert len(steps) == first["terminal"], steps[-3:]  # ended at the first success
+            assert steps[-1][1] and not steps[-1][2]  # terminated, not truncated
+            assert steps[-1][3] == pytest.approx(1.2 * (250 - first["terminal"]))
+        else:
+            assert not any(s[1] for s in steps)  # never terminates
+            assert len(steps) > first["per_step"]  # ran on past its success
+    assert first["terminal"] == first["per_step"]
+    with pytest.raises(ConfigError, match="completion"):
+        RewardConfig(completion="once")
+
+
 def test_bad_reward_coefficients_are_refused():
     with pytest.raises(ConfigError, match="finger_lambda"):
         RewardConfig(finger_lambda=0.1)

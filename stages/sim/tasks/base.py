@@ -13,7 +13,8 @@ Observation (``Dict``), everything in the robot base frame:
 
 Action (22,) in [-1, 1]: palm twist then hand joint targets (`stages.sim.tasks.control`).
 Physics 0.004 s, 5 substeps per action (50 Hz). The episode is truncated after ``horizon``
-actions and never terminates early (as DexArt); success is reported, not ended on.
+actions; with the reward's ``completion="terminal"`` it terminates at its first success (as
+DexArt's laptop and faucet envs), otherwise success is reported, not ended on.
 
 ``info`` on every step: each reward term (``r_finger``, ``r_palm``, ``r_in``, ``progress_term``,
 ``grasp_bonus``, ``palm_bonus``, ``completion_bonus``, ``r_co``, ``palm_motion``, ``arm_qvel``, ``r_robot``, ``arm_collisions``,
@@ -248,9 +249,10 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         status = self._status(sim)
         terms = self._reward_terms(sim, prev, status)
         obs = self._observe(sim)
-        truncated = self.t >= self.cfg.horizon
+        terminated = status["success"] and self.cfg.reward.completion == "terminal"
+        truncated = not terminated and self.t >= self.cfg.horizon
         info = {**status, **terms, **self.episode, "sim_unstable": False, **self._labels_info()}
-        return obs, float(terms["reward"]), False, truncated, info
+        return obs, float(terms["reward"]), terminated, truncated, info
 
     def _tip_part_distances(self, palm: bool = False) -> NDArray[np.float64]:
         """(4,) each finger's distal link's closest distance to the functional part (0 in

@@ -37,7 +37,13 @@ How the text is read where it leaves room:
 * ``X``: the four fingertip frames (``ff_tip`` ... ``th_tip``); ``X_object`` and the goal
   point: the functional part's red ball where the part is now; the palm is ``palm_center``.
 * ``IsCompletion``: the task's success now; ``H_s`` the horizon, ``H_c`` the step just taken
-  (1 to ``H_s``), so finishing early pays more.
+  (1 to ``H_s``), so finishing early pays more. ``completion`` "per_step" (the default) pays it
+  on every step that succeeds and runs the episode on; "terminal" ends the episode at its first
+  success, so the bonus is paid once, as DexArt's laptop and faucet envs do (their
+  ``early_done``: ``(horizon - step) * 1.2 * progress``, and progress paid only while grasped).
+  With a small ``delta`` and the episode running on, an opened lid pays its progress every
+  step whether or not the hand holds it, and the success the benchmark counts pays almost
+  nothing more.
 * ``grasp_bonus * IsGrasped`` (ours, 0 by default: the paper's reward has no such term; times
   ``Progress(task)`` with ``grasp_bonus_scale="progress"``): a reward per step while the
   task's "grasped" rule holds (palm near the part, enough finger
@@ -85,6 +91,11 @@ PROGRESS_GATES: tuple[str, ...] = ("none", "fingers", "grasped")
 # What r_palm compares the palm's turn with: the task's choice (TaskRules.palm_follows), the
 # functional part, or the object's base link.
 PALM_FRAMES: tuple[str, ...] = ("task", "part", "base")
+# How r_co's completion term pays: "per_step" (delta (H_s - H_c) on every step that succeeds, the
+# episode running on to the horizon) or "terminal" (the episode ends at the first success, which
+# pays delta (H_s - H_c) once: DexArt's laptop and faucet envs, whose early_done ends the episode
+# with (horizon - step) x 1.2 x progress).
+COMPLETIONS: tuple[str, ...] = ("per_step", "terminal")
 # Fingertips farther than this from the functional part count as this far (part_surface).
 FINGER_SURFACE_MAX_M = 0.5
 
@@ -104,6 +115,7 @@ class RewardConfig:
     finger_lambda: float = -0.03  # lambda: ceiling of each fingertip's -distance (m), <= 0
     palm_gamma: float = 1.0  # gamma: cap of the palm's rotation error (rad), > 0
     completion_delta: float = 0.01  # delta: the completion bonus per remaining step
+    completion: str = "per_step"  # "per_step" or "terminal" (COMPLETIONS; see above)
     grasp_bonus: float = 0.0  # per step while the task's "grasped" rule holds (ours), >= 0
     # "flat": grasp_bonus per grasped step; "progress": grasp_bonus x Progress(task) per grasped
     # step, so that holding the part pays as it moves (success is both at once). Flat, a
@@ -144,7 +156,8 @@ class RewardConfig:
         bounds = {"finger_lambda": {"high": 0.0}, "palm_lambda": {"high": 0.0},
                   "palm_gamma": {"low": 0.0, "low_open": True}}
         choices = {"finger_target": FINGER_TARGETS, "grasp_bonus_scale": GRASP_BONUS_SCALES,
-                   "progress_gate": PROGRESS_GATES, "palm_frame": PALM_FRAMES}
+                   "progress_gate": PROGRESS_GATES, "palm_frame": PALM_FRAMES,
+                   "completion": COMPLETIONS}
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in choices:

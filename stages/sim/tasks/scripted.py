@@ -605,9 +605,10 @@ def run_scripted(env, episodes: list[tuple[int, int]], *, stop_at_success: bool 
             obs, _ = env.reset(options={"instance": instance, "placement_seed": seed})
             controller.reset()
             result["planned"] = True
-            truncated = False
-            while not truncated:
-                obs, _, _, truncated, info = env.step(controller(obs))
+            done = False
+            while not done:  # terminated: completion="terminal" ends the episode at success
+                obs, _, terminated, truncated, info = env.step(controller(obs))
+                done = terminated or truncated
                 result["steps"] += 1
                 if stop_at_success and info["success_ever"]:
                     break
