@@ -16,7 +16,10 @@ batch 500, 10 epochs), in the same process, one after the other:
 ``--also KEY=VALUE[,KEY=VALUE]`` adds a variant of ours with `RLSettings` fields changed (e.g.
 ``n_envs=2,n_steps=1000``),
 measured after the other two. Prints, for each, env steps/s over the timed rollouts+updates (the first rollout and update,
-which include start-up, are not timed), the seconds per rollout and per update, and the ratio.
+which include start-up, are not timed), the seconds per rollout and per update, and the ratio;
+then how each rollout splits: waiting for the env workers (SubprocVecEnv's step_wait), the
+policy's inference in the main process, and the rest (SB3's bookkeeping and the pipe writes that
+hand the workers their actions).
 """
 
 from __future__ import annotations
@@ -39,15 +42,30 @@ def _measure(task: str, inits: Path, settings, rollouts: int) -> dict[str, float
     from stages.rl.trainer import build_ppo
 
     marks: list[tuple[str, float]] = []
+    # Inside each rollout: seconds waiting for the env workers (SubprocVecEnv.step_wait) and in
+    # the main process's policy forward; per rollout, from the counters at its start and end.
+    spent = {"workers": 0.0, "policy": 0.0}
+    split: list[dict[str, float]] = []
+
+    def timed(fn, key):
+        def wrapper(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[key] += time.perf_counter() - start
+        return wrapper
 
     class Clock(BaseCallback):
         def _on_rollout_start(self) -> None:
             torch.set_num_threads(settings.rollout_threads)
             marks.append(("rollout", time.perf_counter()))
+            self.at_start = dict(spent)
 
         def _on_rollout_end(self) -> None:
             torch.set_num_threads(settings.update_threads)
             marks.append(("update", time.perf_counter()))
+            split.append({k: spent[k] - self.at_start[k] for k in spent})
 
         def _on_step(self) -> bool:
             return True
@@ -58,6 +76,8 @@ def _measure(task: str, inits: Path, settings, rollouts: int) -> dict[str, float
     try:
         torch.set_num_threads(settings.rollout_threads)
         model = build_ppo(venv, settings, None, seed=0)
+        venv.venv.step_wait = timed(venv.venv.step_wait, "workers")
+        model.policy.forward = timed(model.policy.forward, "policy")
         model.learn((rollouts + 1) * settings.rollout, callback=Clock())
         end = time.perf_counter()
     finally:
@@ -68,7 +88,9 @@ def _measure(task: str, inits: Path, settings, rollouts: int) -> dict[str, float
     update_s = [times[i + 1] - times[i] for i in range(3, len(marks) + 1, 2)]
     total = times[-1] - times[2]
     return {"steps_per_s": rollouts * settings.rollout / total,
-            "rollout_s": float(np.mean(rollout_s)), "update_s": float(np.mean(update_s))}
+            "rollout_s": float(np.mean(rollout_s)), "update_s": float(np.mean(update_s)),
+            "workers_s": float(np.mean([x["workers"] for x in split[1:]])),
+            "policy_s": float(np.mean([x["policy"] for x in split[1:]]))}
 
 
 def main() -> None:
@@ -113,6 +135,9 @@ def main() -> None:
             f"  {r['steps_per_s'] / rows['baseline']['steps_per_s']:.2f}x baseline"
         print(f"{name:9s} {r['steps_per_s']:6.1f} env steps/s  (rollout of {settings.rollout} "
               f"steps {r['rollout_s']:.1f} s, update {r['update_s']:.1f} s){ratio}", flush=True)
+        print(f"{'':9s} rollout: {r['workers_s']:.1f} s waiting for the env workers, "
+              f"{r['policy_s']:.1f} s policy inference, "
+              f"{r['rollout_s'] - r['workers_s'] - r['policy_s']:.1f} s else", flush=True)
     print(f"ours / baseline: {rows['ours']['steps_per_s'] / rows['baseline']['steps_per_s']:.2f}x "
           f"end to end ({args.task}, {args.rollouts} timed rollouts each, same process)")
 
