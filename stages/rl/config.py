@@ -48,6 +48,13 @@ this machine; README "Phase two" for the runs behind each choice):
   action's turns about the hinge 7.5 %, against 12.5 % without either (results/choices/), though
   a fixed hinge turn from the pressed start succeeds on 3-4 of 10 train placements
   (bench/laptop_hinge.py).
+* ``completion`` "per_step" with ``completion_delta`` 0.01 (the reward's default): ending the
+  laptop's episode at success with a one-time delta 1.2 (H - t) bonus, as DexArt's laptop and
+  faucet envs do, gave 6.7 % of 120 test episodes at 100 k against 12.5 %, and with progress
+  also gated on "grasped" the lid stopped opening (0 % to 50 k) (results/choices/).
+* ``n_epochs`` 10 (DexArt's): 5 epochs is 3.3x plain SB3's speed against 2.3-2.6x (bench/train.py)
+  and stayed above plain SB3 at equal steps on the toilet (48.3 % against 22.5 % of 120 test
+  episodes) but below 10 epochs (68.3 %), one seed each: ``--n-epochs 5`` is the fast option.
 * ``palm_frame`` "task" (the bucket's r_palm against its body, not its bail): the scripted
   bucket solution, which keeps the palm's orientation while the bail turns in its hook, paid
   -159 of r_palm over an episode against the bail, and the bucket run learned to leave the
