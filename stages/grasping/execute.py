@@ -249,10 +249,13 @@ def _jaws(hand_type: int | None) -> tuple[tuple[str, ...], tuple[str, ...]]:
     return spec.plus_jaw, spec.minus_jaw
 
 
+_DEFAULT_CONTROL = ControlConfig()  # the task envs' default action scaling (frozen)
+
+
 def execute_grasp(world: World, pregrasp_qpos: ArrayLike, grasp_qpos: ArrayLike,
                   hand_type: int | None = None,
                   settings: ExecuteSettings = ExecuteSettings(),
-                  control_cfg: ControlConfig | None = None) -> GraspExecution:
+                  control_cfg: ControlConfig = _DEFAULT_CONTROL) -> GraspExecution:
     """Move to the pre-grasp, approach the grasp, close the hand; read the contacts.
 
     The world must hold the placed object with nothing stepped since it was placed
@@ -266,7 +269,7 @@ def execute_grasp(world: World, pregrasp_qpos: ArrayLike, grasp_qpos: ArrayLike,
             None: index, middle and ring against the thumb.
         settings: timing and thresholds.
         control_cfg: the arm's velocity limits for the press (a task env passes its own
-            ``EnvConfig.control``); None: `ControlConfig`'s defaults.
+            ``EnvConfig.control``).
     """
     pre = _check_qpos("pregrasp_qpos", pregrasp_qpos)
     grasp = _check_qpos("grasp_qpos", grasp_qpos)
@@ -377,7 +380,6 @@ def execute_grasp(world: World, pregrasp_qpos: ArrayLike, grasp_qpos: ArrayLike,
             stopped.add(finger)
 
     # Press: the palm out of its face, as the env's arm action moves it; the fingers held.
-    control_cfg = ControlConfig() if control_cfg is None else control_cfg
     for _ in range(steps_of(s.press_s)):
         q = robot.joint_positions()
         normal = world.hand_frames().palm_rot[:, 0]

@@ -173,15 +173,18 @@ def test_a_terminal_completion_ends_the_episode_at_its_first_success_and_pays_on
         controller = ScriptedController(env)
         obs, _ = env.reset(options={"instance": 0, "placement_seed": 0})
         controller.reset()
-        steps = []
-        for _ in range(250):
+        steps, succeeded_at = [], None
+        for t in range(1, 251):
             obs, reward, terminated, truncated, info = env.step(controller(obs))
             steps.append((info["success"], terminated, truncated, info["completion_bonus"]))
-            if terminated or truncated or (completion == "per_step" and len(steps) > 5
-                                           and any(s[0] for s in steps[:-5])):
+            if info["success"] and succeeded_at is None:
+                succeeded_at = t
+            # per_step: play 5 steps past the first success to see that the episode runs on.
+            if terminated or truncated or (succeeded_at is not None and t > succeeded_at + 5):
                 break
         env.close()
-        first[completion] = next(t for t, s in enumerate(steps, 1) if s[0])
+        assert succeeded_at is not None, steps[-3:]
+        first[completion] = succeeded_at
         if completion == "terminal":
             assert len(steps) == first["terminal"], steps[-3:]  # ended at the first success
             assert steps[-1][1] and not steps[-1][2]  # terminated, not truncated
