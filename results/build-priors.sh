@@ -4,8 +4,8 @@
 # PointNet1 (functional-part segmentation) from dex gen-data + dex train-seg, the smallpn
 # backbone from dex gen-data --kind pretrain + dex pretrain, then the grasp prior planned with
 # that PointNet1 (not the ground-truth mask) for train placements (training starts) and test
-# placements (the learning curve's and dex evaluate's episodes). Datasets go to out/ (not
-# committed); models and inits to results/TASK/ (committed, a few MB).
+# placements (the learning curve's and dex evaluate's episodes), in the normal and the 16x area.
+# Datasets go to out/ (not committed); models and inits to results/TASK/ (committed, a few MB).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DEX=${DEX:-.venv/bin/dex}
@@ -30,6 +30,8 @@ for task in "$@"; do
   [ -e $r/seg.zarr ] || $DEX train-seg $d/seg-train.zarr --val $d/seg-test.zarr --time-limit-min $SEG_MIN --threads 1 --out $r/seg.zarr
   [ -e $r/inits-train.zarr ] || $DEX plan-inits --task $task --split train --n $INITS_N --model $r/seg.zarr "${plan[@]}" --workers 2 --out $r/inits-train.zarr
   [ -e $r/inits-test.zarr ] || $DEX plan-inits --task $task --split test --n $TEST_INITS_N --model $r/seg.zarr "${plan[@]}" --workers 2 --out $r/inits-test.zarr
+  # The same test placements drawn from the 16x area (the paper's hard setting; dex evaluate --workspace big).
+  [ -e $r/inits-test-big.zarr ] || $DEX plan-inits --task $task --split test --n $TEST_INITS_N --big --model $r/seg.zarr "${plan[@]}" --workers 2 --out $r/inits-test-big.zarr
   if [ ! -e $r/backbone.zarr ]; then
     [ -e $d/pretrain-train.zarr ] || $DEX gen-data --task $task --kind pretrain --split train --n $PRE_N --out $d/pretrain-train.zarr
     [ -e $d/pretrain-test.zarr ] || $DEX gen-data --task $task --kind pretrain --split test --n $PRE_TEST_N --out $d/pretrain-test.zarr

@@ -2,7 +2,8 @@
 # The phase-two runs behind the README's tables, one after another (each takes both cores):
 #   results/run-phase2.sh laptop toilet
 # For each task: dex train from the grasp prior and from the fixed start (seed 0, 100 k env
-# steps; bucket and faucet 400 k), then dex evaluate on the test placements. An interrupted run
+# steps; bucket and faucet 400 k), then dex evaluate on the test placements (and on those of the
+# 16x area where results/TASK/inits-test-big.zarr exists). An interrupted run
 # resumes from its checkpoint when the script is started again. Inputs: results/TASK/ from
 # results/build-priors.sh (PointNet1's inits, the pretrained backbone).
 set -euo pipefail
@@ -36,6 +37,10 @@ for task in "$@"; do
       out=$r/runs/$mode-$seed.zarr ev=$r/evals/$mode-$seed.zarr
       [ -e "$out" ] && [ ! -e "$ev" ] && $DEX evaluate $out --test-inits $r/inits-test.zarr \
         --episodes-per-object 10 --workers 2 --out $ev
+      # The 16x area, where its test inits exist (results/build-priors.sh plans them).
+      ev=$r/evals/$mode-$seed-big.zarr
+      [ -e "$out" ] && [ -e $r/inits-test-big.zarr ] && [ ! -e "$ev" ] && $DEX evaluate $out \
+        --test-inits $r/inits-test-big.zarr --workspace big --episodes-per-object 10 --workers 2 --out $ev
     done
   done
 done
