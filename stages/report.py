@@ -188,12 +188,21 @@ def _pct(x: float | None) -> str:
     return "–" if x is None else f"{100 * x:.1f}"
 
 
+def _over_seeds(values: list[float]) -> str:
+    """Success % of a cell's seeds: the one value, or mean ± std (population) over several."""
+    if not values:
+        return "–"
+    if len(values) == 1:
+        return _pct(values[0])
+    return f"{100 * float(np.mean(values)):.1f} ± {100 * float(np.std(values)):.1f}"
+
+
 def _table(runs: list[_Run]) -> str:
     import numpy as np
 
     lines = ["| task | init | seeds | env steps | final test success % (mean ± std) | "
              "success % at the paper's point | paper: final % | paper: at the point % | "
-             "dex evaluate % | 16x area: dex evaluate % | wall min per run | env steps/s |",
+             "dex evaluate % (mean ± std) | 16x area: dex evaluate % | wall min per run | env steps/s |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for task in sorted({r.task for r in runs}):
         for cell, group in _cells(runs, task):
@@ -213,8 +222,7 @@ def _table(runs: list[_Run]) -> str:
                 f"{'' if all(r.complete for r in group) else ' (unfinished)'} | "
                 f"{100 * finals.mean():.1f} ± {100 * finals.std():.1f} | {at_text} | "
                 f"{PAPER_FINAL.get((task, mode), '–')} | {paper_point} | "
-                f"{_pct(float(np.mean(evals))) if evals else '–'} | "
-                f"{_pct(float(np.mean(evals_big))) if evals_big else '–'} | "
+                f"{_over_seeds(evals)} | {_over_seeds(evals_big)} | "
                 f"{', '.join(f'{r.wall_s / 60:.0f}' for r in group)} | "
                 f"{', '.join(f'{r.rate:.0f}' for r in group)} |")
     return "\n".join(lines)

@@ -208,6 +208,22 @@ def test_report_draws_the_curves_and_the_table(tiny_run, tmp_path):
     assert "| laptop | grasp | 1 |" in text and "90.0" in text  # our row beside the paper's
 
 
+def test_report_gives_each_cell_over_its_seeds_as_mean_and_std():
+    from stages.report import _Run, _table
+
+    runs = [_Run(Path(f"grasp-{seed}.zarr"), "toilet", "grasp", seed, np.array([0, 100_000]),
+                 np.array([0.0, curve]), 1600.0, 90.0, True, evaluation=evaluated)
+            for seed, (curve, evaluated) in enumerate([(0.625, 0.683), (0.375, 0.433)])]
+    runs.append(_Run(Path("fixed-0.zarr"), "toilet", "fixed", 0, np.array([0, 100_000]),
+                     np.array([0.0, 0.0]), 1100.0, 120.0, True, evaluation=0.0))
+    rows = {r.split("|")[2].strip(): r.split("|") for r in _table(runs).splitlines()[2:]}
+    assert rows["grasp"][3].strip() == "2" and rows["fixed"][3].strip() == "1"
+    assert rows["grasp"][5].strip() == "50.0 ± 12.5"  # the curve's last point over seeds
+    assert rows["grasp"][9].strip() == "55.8 ± 12.5"  # dex evaluate over seeds
+    assert rows["fixed"][9].strip() == "0.0"  # one seed: the value alone
+    assert rows["grasp"][10].strip() == "–"  # no 16x evaluation given
+
+
 def test_show_episode_writes_a_gif_of_the_episode(tiny_run, tmp_path):
     from PIL import Image
 
