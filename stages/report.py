@@ -14,7 +14,8 @@ Reads `dex.run` artifacts (and, optionally, `dex.eval` artifacts of them) and wr
   std over seeds) and success at the paper's learning-efficiency points (laptop and toilet at
   0.1 M, bucket and faucet at 0.4 M steps: the first curve point at or after them), wall time
   and env steps/s of each run, the `dex evaluate` success where given, beside the paper's
-  numbers (its Table I and learning-efficiency claims).
+  numbers (its Table I and learning-efficiency claims); a cell of one seed gives its value
+  alone. Below the table, what the runs cost: their env steps and training wall time summed.
 """
 
 from __future__ import annotations
@@ -83,8 +84,6 @@ class _Run:
 
 
 def _load(cfg: ReportConfig) -> list[_Run]:
-    import numpy as np
-
     from stages.core.artifacts import read_artifact
     from stages.rl.config import RLSettings
     from stages.rl.runs import read_run
@@ -154,7 +153,6 @@ def _plot(runs: list[_Run], out: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     tasks = sorted({r.task for r in runs})
     fig, axes = plt.subplots(1, len(tasks), figsize=(max(5.5, 4.2 * len(tasks)), 3.6), squeeze=False)
@@ -198,8 +196,6 @@ def _over_seeds(values: list[float]) -> str:
 
 
 def _table(runs: list[_Run]) -> str:
-    import numpy as np
-
     lines = ["| task | init | seeds | env steps | final test success % (mean ± std) | "
              "success % at the paper's point | paper: final % | paper: at the point % | "
              "dex evaluate % (mean ± std) | 16x area: dex evaluate % | wall min per run | env steps/s |",
@@ -207,11 +203,10 @@ def _table(runs: list[_Run]) -> str:
     for task in sorted({r.task for r in runs}):
         for cell, group in _cells(runs, task):
             mode = group[0].mode
-            finals = np.array([r.success[-1] for r in group])
             point, paper_at = PAPER_EFFICIENCY[task]
             at = [_at(r, point) for r in group]
             at_text = ("–" if any(a is None for a in at) else
-                       f"{100 * np.mean([a[0] for a in at]):.1f} at "
+                       f"{_over_seeds([a[0] for a in at])} at "
                        f"{', '.join(sorted({f'{a[1] / 1e6:.2f}' for a in at}))} M")
             evals = [r.evaluation for r in group if r.evaluation is not None]
             evals_big = [r.evaluation_big for r in group if r.evaluation_big is not None]
@@ -220,12 +215,23 @@ def _table(runs: list[_Run]) -> str:
             lines.append(
                 f"| {task} | {cell}{'' if all(r.split == 'test' for r in group) else ' (train objects)'} | {len(group)} | {', '.join(f'{s / 1e3:.0f} k' for s in steps)}"
                 f"{'' if all(r.complete for r in group) else ' (unfinished)'} | "
-                f"{100 * finals.mean():.1f} ± {100 * finals.std():.1f} | {at_text} | "
+                f"{_over_seeds([float(r.success[-1]) for r in group])} | {at_text} | "
                 f"{PAPER_FINAL.get((task, mode), '–')} | {paper_point} | "
                 f"{_over_seeds(evals)} | {_over_seeds(evals_big)} | "
                 f"{', '.join(f'{r.wall_s / 60:.0f}' for r in group)} | "
                 f"{', '.join(f'{r.rate:.0f}' for r in group)} |")
     return "\n".join(lines)
+
+
+def _totals(runs: list[_Run]) -> str:
+    """What the report's runs cost: their env steps and training wall time, summed."""
+    steps = sum(int(r.steps[-1]) for r in runs)
+    walls = [r.wall_s for r in runs if np.isfinite(r.wall_s)]
+    unknown = len(runs) - len(walls)
+    return (f"{len(runs)} runs, {steps / 1e6:.2f} M env steps, {sum(walls) / 3600:.1f} h of "
+            f"training wall time summed over the runs"
+            + (f" ({unknown} without a recorded wall time)" if unknown else "")
+            + " (dex evaluate's time not included).")
 
 
 def run(cfg: ReportConfig) -> Path:
@@ -236,7 +242,8 @@ def run(cfg: ReportConfig) -> Path:
     text = ("# dex report\n\nTest success of each run's deterministic policy on its fixed test "
             "episodes (the curve's last point; `dex evaluate` where given). The paper's numbers "
             "are from its Table I and its learning-efficiency claims (DexArt's benchmark on "
-            "PartNet-Mobility objects, not ours).\n\n" + _table(runs) + "\n\nRuns:\n\n"
+            "PartNet-Mobility objects, not ours).\n\n" + _table(runs) + "\n\n"
+            + _totals(runs) + "\n\nRuns:\n\n"
             + "\n".join(f"- `{r.path}`: {r.task} {r.mode} seed {r.seed}, {int(r.steps[-1])} steps"
                         for r in runs) + "\n\n![curves](curves.png)\n")
     write_file_atomically(md, lambda tmp: tmp.write_text(text))

@@ -209,7 +209,7 @@ def test_report_draws_the_curves_and_the_table(tiny_run, tmp_path):
 
 
 def test_report_gives_each_cell_over_its_seeds_as_mean_and_std():
-    from stages.report import _Run, _table
+    from stages.report import _Run, _table, _totals
 
     runs = [_Run(Path(f"grasp-{seed}.zarr"), "toilet", "grasp", seed, np.array([0, 100_000]),
                  np.array([0.0, curve]), 1600.0, 90.0, True, evaluation=evaluated)
@@ -219,9 +219,13 @@ def test_report_gives_each_cell_over_its_seeds_as_mean_and_std():
     rows = {r.split("|")[2].strip(): r.split("|") for r in _table(runs).splitlines()[2:]}
     assert rows["grasp"][3].strip() == "2" and rows["fixed"][3].strip() == "1"
     assert rows["grasp"][5].strip() == "50.0 ± 12.5"  # the curve's last point over seeds
+    assert rows["fixed"][5].strip() == "0.0"  # one seed: the value alone, as dex evaluate's
+    assert rows["grasp"][6].strip() == "50.0 ± 12.5 at 0.10 M"  # at the paper's point
     assert rows["grasp"][9].strip() == "55.8 ± 12.5"  # dex evaluate over seeds
     assert rows["fixed"][9].strip() == "0.0"  # one seed: the value alone
     assert rows["grasp"][10].strip() == "–"  # no 16x evaluation given
+    # what the runs cost: 3 runs x 100 k steps, 1600 + 1600 + 1100 s
+    assert _totals(runs).startswith("3 runs, 0.30 M env steps, 1.2 h of training wall time")
 
 
 def test_show_episode_writes_a_gif_of_the_episode(tiny_run, tmp_path):
