@@ -177,7 +177,8 @@ def cli(
     n_steps: Annotated[int, typer.Option(help="Env steps per worker per rollout.")] = RLSettings.n_steps,
     batch_size: Annotated[int, typer.Option(help="Samples per minibatch.")] = RLSettings.batch_size,
     n_epochs: Annotated[int, typer.Option(help="Passes over each rollout.")] = RLSettings.n_epochs,
-    lr: Annotated[float, typer.Option(help="Adam learning rate.")] = RLSettings.lr,
+    lr: Annotated[float, typer.Option(help="Adam learning rate (at the start, with --lr-schedule linear).")] = RLSettings.lr,
+    lr_schedule: Annotated[str, typer.Option(help="Learning rate: constant, or linear (annealed to 0 at --steps).")] = RLSettings.lr_schedule,
     gamma: Annotated[float, typer.Option(help="Discount.")] = RLSettings.gamma,
     gae_lambda: Annotated[float, typer.Option(help="GAE lambda.")] = RLSettings.gae_lambda,
     clip_range: Annotated[float, typer.Option(help="PPO ratio clip.")] = RLSettings.clip_range,
@@ -214,6 +215,7 @@ def cli(
 ) -> None:
     settings = RLSettings(
         n_envs=n_envs, n_steps=n_steps, batch_size=batch_size, n_epochs=n_epochs, lr=lr,
+        lr_schedule=lr_schedule,
         gamma=gamma, gae_lambda=gae_lambda, clip_range=clip_range, ent_coef=ent_coef,
         vf_coef=vf_coef, max_grad_norm=max_grad_norm, log_std_init=log_std_init,
         norm_reward=norm_reward, update_threads=update_threads,

@@ -11,7 +11,10 @@ this machine; README "Phase two" for the runs behind each choice):
 * ``n_envs`` 4 env worker processes x ``n_steps`` 500 = 2000 samples per update (DexArt: 10 x
   2000): on 2 cores, 4 processes keep both cores busy while the policy's rollout inference runs,
   and an update every 2000 steps gives 50 updates in 0.1 M steps.
-* ``lr`` 3e-4 (DexArt 1e-4, whose 20000-sample rollouts average over more).
+* ``lr`` 3e-4 (DexArt 1e-4, whose 20000-sample rollouts average over more), ``lr_schedule``
+  "constant" (DexArt's); "linear" anneals it to 0 at the run's last step (SB3's
+  ``LinearSchedule``: each update's rate is ``lr`` times the share of ``--steps`` left after its
+  rollout, so a run extended with ``--resume --steps`` continues from the longer run's schedule).
 * ``log_std_init`` -1 (action noise std 0.37 in the [-1, 1] action scale; SB3's default 0 is
   std 1): the noise is a learned parameter, but in 100 k steps at lr 3e-4 it stays where it
   starts (the std-1 runs ended at log std -0.1 to 0.06 on every dimension), and at std 1 the
@@ -73,8 +76,9 @@ from typing import Any
 from stages.core.errors import ConfigError, check_range
 from stages.sim.tasks.config import INIT_MODES, EnvConfig, RewardConfig, check_choice
 
+LR_SCHEDULES: tuple[str, ...] = ("constant", "linear")
 # What a setting added later meant in runs stored before it (their behaviour then).
-_ABSENT: dict[str, Any] = {"grasp_bonus": 0.0, "grasp_bonus_scale": "flat", "palm_weight": 1.0,
+_ABSENT: dict[str, Any] = {"lr_schedule": "constant", "grasp_bonus": 0.0, "grasp_bonus_scale": "flat", "palm_weight": 1.0,
                            "palm_lambda": -0.03, "palm_bonus": 0.0, "progress_gate": "none", "palm_frame": "part",
                            "completion": "per_step", "completion_delta": 0.01}
 
@@ -88,7 +92,8 @@ class RLSettings:
         n_steps: env steps per worker per rollout; a rollout is ``n_envs * n_steps`` samples.
         batch_size: samples per minibatch.
         n_epochs: passes over each rollout.
-        lr: Adam learning rate (constant).
+        lr: Adam learning rate (at the start, with ``lr_schedule`` "linear").
+        lr_schedule: "constant", or "linear": annealed to 0 at the run's last step.
         gamma: discount.
         gae_lambda: GAE's lambda.
         clip_range: PPO's ratio clip.
@@ -142,6 +147,7 @@ class RLSettings:
     batch_size: int = 500
     n_epochs: int = 10
     lr: float = 3e-4
+    lr_schedule: str = "constant"
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip_range: float = 0.2
@@ -184,6 +190,7 @@ class RLSettings:
                 raise ConfigError(f"{name} must be an integer, got {value!r}")
             check_range(name, value, low=low, high=high)
         check_range("lr", self.lr, low=0.0, high=1.0, low_open=True)
+        check_choice("lr schedule", self.lr_schedule, LR_SCHEDULES)
         check_range("gamma", self.gamma, low=0.0, high=1.0)
         check_range("gae_lambda", self.gae_lambda, low=0.0, high=1.0)
         check_range("clip_range", self.clip_range, low=0.0, low_open=True)

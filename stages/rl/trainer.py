@@ -61,11 +61,14 @@ def build_ppo(venv: Any, s: RLSettings, backbone: Path | None, seed: int,
               tensorboard: Path | None = None) -> Any:
     """Upstream SB3 PPO with the paper's network and the settings ``s``."""
     from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import LinearSchedule
 
     from stages.rl.policy import load_backbone, policy_kwargs
 
+    # SB3 calls a schedule with the share of the run's steps left (1 at the start, 0 at the end).
+    learning_rate = s.lr if s.lr_schedule == "constant" else LinearSchedule(s.lr, 0.0, 1.0)
     model = PPO(
-        "MultiInputPolicy", venv, learning_rate=s.lr, n_steps=s.n_steps, batch_size=s.batch_size,
+        "MultiInputPolicy", venv, learning_rate=learning_rate, n_steps=s.n_steps, batch_size=s.batch_size,
         n_epochs=s.n_epochs, gamma=s.gamma, gae_lambda=s.gae_lambda, clip_range=s.clip_range,
         ent_coef=s.ent_coef, vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm,
         policy_kwargs=policy_kwargs(backbone, s.pick_bf16, s.log_std_init, s.gather_max),
@@ -160,6 +163,8 @@ class Trainer:
             from stages.sim.objects import objects_identity
 
             was["objects"] = objects_identity(None)
+        if was["settings"]:  # a setting added after the run was stored reads as it trained
+            was["settings"] = RLSettings.from_dict(was["settings"]).to_dict()
         for group in ("settings", "eval"):  # compare these field by field
             for k, v in now.pop(group).items():
                 if k not in free:

@@ -336,9 +336,18 @@ def test_max_minutes_stops_at_a_checkpoint_and_resume_refuses_other_settings(ini
     # A plain rerun would throw the checkpoint away: it is refused.
     result = _train(inits, out, "--steps", "600")
     assert result.exit_code == 12 and "--resume" in result.output
-    # Resuming with another init mode or reward is refused with one line.
+    # Resuming with another init mode or reward is refused with one line, naming what differs;
+    # a setting added after the run was stored (here lr_schedule) reads as it trained, not as
+    # a difference.
+    import zarr
+
+    group = zarr.open_group(checkpoint_path(out), mode="r+")
+    meta = dict(group.attrs["meta"])
+    meta["settings"] = {k: v for k, v in meta["settings"].items() if k != "lr_schedule"}
+    group.attrs["meta"] = meta
     result = _train(inits, out, "--steps", "600", "--resume", "--finger-target", "goal_point")
     assert result.exit_code == 8 and "finger_target" in result.output, result.output
+    assert "lr_schedule" not in result.output, result.output
     assert len(result.output.strip().splitlines()) == 1
 
 
@@ -359,3 +368,46 @@ def test_settings_of_a_run_stored_before_a_setting_existed_read_as_it_trained():
     assert (reward.palm_bonus, reward.progress_gate, reward.palm_frame) == (0.0, "none", "part")
     assert reward.palm_lambda == reward.finger_lambda == -0.03
     assert now.env_options()["reward"].palm_bonus == now.palm_bonus
+
+
+def test_linear_lr_schedule_anneals_each_update_to_zero_at_the_last_step(inits):
+    """--lr-schedule linear: the rate of each PPO update is lr times the share of the run's
+    steps left after its rollout (SB3's LinearSchedule); constant keeps lr."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from stages.rl.config import RLSettings
+    from stages.rl.envs import env_kwargs, make_env
+    from stages.rl.trainer import build_ppo
+
+    class Rates(BaseCallback):
+        def _on_rollout_start(self) -> None:  # the rate the previous update used
+            self.rates.append(self.model.policy.optimizer.param_groups[0]["lr"])
+
+        def _on_step(self) -> bool:
+            return True
+
+    got = {}
+    for schedule in ("constant", "linear"):
+        s = RLSettings(n_envs=1, n_steps=100, batch_size=100, n_epochs=1, horizon=20, lr=1e-3,
+                       lr_schedule=schedule)
+        kwargs = env_kwargs("laptop", "train", "grasp", inits["train"], s.env_options())
+        venv = DummyVecEnv([lambda kwargs=kwargs: make_env("laptop", kwargs)])
+        model = build_ppo(venv, s, None, seed=0)
+        cb = Rates()
+        cb.rates = []
+        model.learn(300, callback=cb)
+        got[schedule] = cb.rates[1:] + [model.policy.optimizer.param_groups[0]["lr"]]
+        venv.close()
+    assert got["constant"] == pytest.approx([1e-3] * 3)
+    assert got["linear"] == pytest.approx([2e-3 / 3, 1e-3 / 3, 0.0])
+
+
+def test_a_run_stored_before_lr_schedule_existed_reads_as_constant():
+    from stages.core.errors import UnknownNameError
+    from stages.rl.config import RLSettings
+
+    old = {k: v for k, v in RLSettings().to_dict().items() if k != "lr_schedule"}
+    assert RLSettings.from_dict(old).lr_schedule == "constant"
+    with pytest.raises(UnknownNameError, match="lr schedule 'cosine'; expected one of constant, linear"):
+        RLSettings(lr_schedule="cosine")
