@@ -12,7 +12,9 @@ The run's policy acts deterministically (the Gaussian's mean) in the run's own e
 (hand action, grasp start, reward, horizon) on `--episodes-per-object` placements of every
 object of `--split`: the first placements of `--test-inits` (a `dex plan-inits` artifact of
 that split and workspace; the run's own `--test-inits` by default), the same for every init
-mode; a placement where the grasp prior planned nothing is a failure of the grasp-based modes.
+mode; a placement where the grasp prior planned nothing is a failure of the grasp-based modes
+(and one where MGP's start, the grasp's position at the home palm rotation, is out of the arm's
+reach, a failure of MGP).
 Each episode's env draws come from `--seed`, the episode's object and placement, so the same
 command gives the same numbers, and 1 or N `--workers` give the same numbers; `--shard i/n`
 plays the i-th of n contiguous parts of the episode list, and `--merge` joins the shards into

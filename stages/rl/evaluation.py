@@ -9,7 +9,8 @@ and the weights alone: the same numbers for 1 or N workers and on every run.
 The episodes of a split (`episodes_for`): for each instance, the first ``per_object`` placements
 of the inits artifact planned for that split (in placement order), so every init mode, the
 fixed start included, is evaluated on the same placements. A placement where the grasp prior
-found no grasp (``valid`` False) is a failure of the grasp-based modes, counted, not skipped.
+found no grasp (``valid`` False), or where MGP's start is out of the arm's reach, is a failure
+of the mode that cannot start there, counted, not skipped.
 Without an inits artifact (fixed start only) the placements are seeds 0, 1, ... per instance.
 """
 
@@ -62,6 +63,9 @@ def episodes_for(task: str, split: str, init_mode: str, inits: Path | None, per_
     from stages.sim.tasks.inits import InitialGrasps
 
     grasps = InitialGrasps.read(inits, task, split, objects_dir)
+    # A placement counts as planned where this mode can start from it (MGP's start can be out
+    # of reach where the grasp is not).
+    startable = grasps.startable(init_mode) if grasp_based else np.ones(len(grasps.valid), bool)
     for i in chosen:
         rows = np.flatnonzero(grasps.instance == i)
         rows = rows[np.argsort(grasps.seed[rows], kind="stable")]
@@ -72,8 +76,8 @@ def episodes_for(task: str, split: str, init_mode: str, inits: Path | None, per_
                               "ask for fewer episodes")
         for r in rows[:per_object]:
             s = int(grasps.seed[r])
-            planned = bool(grasps.valid[r]) or not grasp_based
-            hand_type = int(grasps.hand_type[r]) if grasp_based and grasps.valid[r] else -1
+            planned = bool(startable[r])
+            hand_type = int(grasps.hand_type[r]) if grasp_based and startable[r] else -1
             episodes.append(Episode(i, s, _reset_seed(seed, i, s), planned, hand_type))
     return episodes
 

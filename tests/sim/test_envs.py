@@ -270,6 +270,52 @@ def test_init_modes_start_the_robot_where_the_artifact_says(inits, mode):
     env.close()
 
 
+def test_mgp_never_starts_where_its_start_is_out_of_reach_and_evaluation_counts_it_failed(inits, tmp_path):
+    """The planner stores NaN as MGP's start where the grasp's position at the home palm
+    rotation is out of the arm's reach (the grasp itself reachable): MGP must not draw that row
+    (a NaN start crashed its env worker) and dex evaluate counts it as an MGP failure, while
+    the grasp and MGPR start there as before."""
+    from stages.core.artifacts import read_artifact
+    from stages.rl.evaluation import episodes_for
+    from stages.sim.tasks.inits import INIT_ARRAYS, write_inits_rows
+
+    art = read_artifact(inits["laptop"], "dex.inits")
+    rows = {name: art.load(name) for name in INIT_ARRAYS}
+    valid = np.flatnonzero(rows["valid"])
+    assert len(valid) >= 2, "the scripted factory planned too few grasps"
+    out_of_reach = int(valid[0])
+    rows["mgp_qpos"] = rows["mgp_qpos"].copy()
+    rows["mgp_qpos"][out_of_reach, :6] = np.nan
+    path = write_inits_rows(tmp_path / "nan-mgp.zarr", rows, stage="test", config={},
+                            meta=dict(art.meta))
+    instance, seed = int(rows["instance"][out_of_reach]), int(rows["seed"][out_of_reach])
+    env = make("laptop", instances=(0, 1), init_mode="mgp", inits_path=path.path)
+    drawn = {env.reset(seed=k)[1]["init_row"] for k in range(12)}
+    assert out_of_reach not in drawn and drawn <= set(valid.tolist())
+    with pytest.raises(ConfigError, match="no mgp start for instance"):
+        env.reset(seed=0, options={"instance": instance, "placement_seed": seed})
+    env.close()
+    for mode in ("grasp", "mgpr"):
+        env = make("laptop", instances=(0, 1), init_mode=mode, inits_path=path.path)
+        _, info = env.reset(seed=0, options={"instance": instance, "placement_seed": seed})
+        assert info["init_row"] == out_of_reach
+        env.close()
+    # dex evaluate's episodes (every test object): the rows copied to all 12 instances, as
+    # episodes_for reads only the artifact (the env, not it, checks placements).
+    n = len(rows["valid"])
+    tiled = {name: np.concatenate([a] * N_INSTANCES["test"]) for name, a in rows.items()}
+    tiled["instance"] = np.repeat(np.arange(N_INSTANCES["test"]), n).astype(rows["instance"].dtype)
+    tiled["seed"] = np.concatenate([np.arange(n)] * N_INSTANCES["test"]).astype(rows["seed"].dtype)
+    path = write_inits_rows(tmp_path / "tiled.zarr", tiled, stage="test", config={},
+                            meta=dict(art.meta))
+    episodes = {mode: episodes_for("laptop", "test", mode, path.path, n, 0) for mode in ("mgp", "grasp")}
+    planned = {m: np.array([e.planned for e in eps]) for m, eps in episodes.items()}
+    startable = np.isfinite(tiled["mgp_qpos"]).all(axis=1) & tiled["valid"]
+    np.testing.assert_array_equal(planned["grasp"], tiled["valid"])
+    np.testing.assert_array_equal(planned["mgp"], startable)
+    assert planned["grasp"].sum() - planned["mgp"].sum() == N_INSTANCES["test"]
+
+
 def test_an_artifact_planned_for_another_placement_is_refused(inits):
     env = make("laptop", instances=(0, 1), init_mode="grasp", inits_path=inits["laptop"],
                workspace="big")

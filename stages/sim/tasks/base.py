@@ -139,7 +139,8 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         self.instance_indices = self._instance_indices()
         self.inits = (None if cfg.init_mode == "fixed"
                       else InitialGrasps.read(cfg.inits_path, self.task, cfg.split, cfg.objects_dir))
-        self._init_rows = (None if self.inits is None else self.inits.rows(self.instance_indices))
+        self._init_rows = (None if self.inits is None
+                           else self.inits.rows(self.instance_indices, cfg.init_mode))
         self._instances: dict[int, ObjectInstance] = {}
         self._fixed_qpos = HOME_QPOS.copy()
         if FIXED_ARM_QPOS[self.task] is not None:
@@ -458,16 +459,16 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
             seed = int(seed) if seed is not None else int(rng.integers(MAX_PLACEMENT_SEED))
             return index, seed, None
         if index is not None and seed is not None:
-            row = self.inits.lookup(int(index), int(seed))
+            row = self.inits.lookup(int(index), int(seed), self.cfg.init_mode)
         else:
             rows = self._init_rows
             if index is not None:
                 rows = rows[self.inits.instance[rows] == int(index)]
                 if len(rows) == 0:
-                    raise ConfigError(f"{self.inits.path} has no valid grasp for instance {index}")
+                    raise ConfigError(f"{self.inits.path} has no {self.cfg.init_mode} start for instance {index}")
             if seed is not None:
                 rows = rows[self.inits.seed[rows] == int(seed)]
                 if len(rows) == 0:
-                    raise ConfigError(f"{self.inits.path} has no valid grasp with placement seed {seed}")
+                    raise ConfigError(f"{self.inits.path} has no {self.cfg.init_mode} start with placement seed {seed}")
             row = int(rng.choice(rows))
         return int(self.inits.instance[row]), int(self.inits.seed[row]), row

@@ -63,19 +63,26 @@ class InitialGrasps:
                    art.load("valid").astype(bool), art.load("pregrasp_qpos").astype(np.float64),
                    art.load("hand_type"))
 
-    def rows(self, instances: tuple[int, ...]) -> NDArray[np.intp]:
-        """Valid rows whose instance is one of ``instances``; raises if there is none."""
-        rows = np.flatnonzero(self.valid & np.isin(self.instance, instances))
+    def startable(self, mode: str) -> NDArray[np.bool_]:
+        """(N,) rows init mode ``mode`` can start from: a valid grasp whose ``mode`` start is
+        finite. MGP's start (the pre-grasp position at the home palm rotation) can be out of the
+        arm's reach where the grasp itself is not; the planner stores NaN there."""
+        return self.valid & np.isfinite(self.qpos[mode]).all(axis=1)
+
+    def rows(self, instances: tuple[int, ...], mode: str = "grasp") -> NDArray[np.intp]:
+        """Rows of ``instances`` that ``mode`` can start from; raises if there is none."""
+        ok = self.startable(mode)
+        rows = np.flatnonzero(ok & np.isin(self.instance, instances))
         if len(rows) == 0:
-            raise ConfigError(f"{self.path} has no valid grasp for instances {list(instances)}; "
-                              f"it has valid grasps for {sorted(set(self.instance[self.valid].tolist()))}")
+            raise ConfigError(f"{self.path} has no {mode} start for instances {list(instances)}; "
+                              f"it has {mode} starts for {sorted(set(self.instance[ok].tolist()))}")
         return rows
 
-    def lookup(self, instance: int, seed: int) -> int:
-        """The valid row of placement ``(instance, seed)``."""
-        hits = np.flatnonzero((self.instance == instance) & (self.seed == seed) & self.valid)
+    def lookup(self, instance: int, seed: int, mode: str = "grasp") -> int:
+        """The row of placement ``(instance, seed)``, if ``mode`` can start from it."""
+        hits = np.flatnonzero((self.instance == instance) & (self.seed == seed) & self.startable(mode))
         if len(hits) == 0:
-            raise ConfigError(f"{self.path} has no valid grasp for instance {instance}, placement "
+            raise ConfigError(f"{self.path} has no {mode} start for instance {instance}, placement "
                               f"seed {seed}; omit the placement seed to draw a planned one")
         return int(hits[0])
 
