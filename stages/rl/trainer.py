@@ -106,6 +106,25 @@ def _run_callback(trainer: Trainer) -> Any:
     return RunCallback()
 
 
+def _terminate_workers(venv: Any) -> None:
+    """Stop the env worker processes of ``venv`` (a SubprocVecEnv, maybe wrapped) at once.
+
+    SB3's ``close`` after a failed ``step_wait`` waits for a reply from every worker, also from
+    those whose reply was already read, and blocks forever; so the workers are terminated and
+    the env marked closed.
+    """
+    inner = venv
+    while hasattr(inner, "venv"):
+        inner = inner.venv
+    for process in getattr(inner, "processes", ()):
+        if process.is_alive():
+            process.terminate()
+        process.join(timeout=5)
+    for remote in getattr(inner, "remotes", ()):
+        remote.close()
+    inner.closed = True
+
+
 class Trainer:
     """Runs one `RunSpec` to ``out``; see the module docstring."""
 
@@ -243,6 +262,19 @@ class Trainer:
 
                 shutil.rmtree(self.ckpt, ignore_errors=True)
             return art
+        except (EOFError, BrokenPipeError, ConnectionResetError) as e:
+            # An env worker process died (its own traceback is printed above this).
+            _terminate_workers(venv)
+            from stages.core.errors import SimulationError
+
+            kept = self.state.meta.get("steps", 0) if self.state else 0
+            raise SimulationError(
+                f"an env worker process died during training ({type(e).__name__}; its traceback is "
+                f"above); the checkpoint at {kept} steps is kept: fix the cause and rerun with "
+                "--resume") from e
+        except BaseException:
+            _terminate_workers(venv)
+            raise
         finally:
             self.evaluator.close()
             venv.close()

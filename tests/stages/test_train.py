@@ -131,6 +131,30 @@ def test_kill_9_then_resume_gives_an_unbroken_curve(inits, tmp_path):
     assert state.meta["steps"] == 800 and steps == list(range(0, 801, 200)), (killed_at, steps)
 
 
+def test_an_env_worker_that_dies_stops_training_with_one_line_not_a_hang(inits, tmp_path):
+    """A worker process that raises (here: train inits whose row 1 was planned for another
+    placement) ends dex train with a one-line error and status 13. SB3's own close after a
+    failed step waits for replies already read and hung a run for good."""
+    from stages.core.artifacts import read_artifact
+    from stages.sim.tasks.inits import INIT_ARRAYS, write_inits_rows
+
+    art = read_artifact(inits["train"], "dex.inits")
+    rows = {name: art.load(name) for name in INIT_ARRAYS}
+    assert rows["valid"].all() and len(rows["valid"]) == 4
+    rows["object_xyz"] = rows["object_xyz"].copy()
+    rows["object_xyz"][1, 0] += 0.05  # not where the env re-places it: reset raises
+    bad = write_inits_rows(tmp_path / "moved.zarr", rows, stage="test", config={}, meta=dict(art.meta))
+    out = tmp_path / "run.zarr"
+    cmd = [sys.executable, "-m", "stages.cli", "train", "--task", "laptop", "--init", "grasp",
+           "--inits", str(bad.path), "--test-inits", str(inits["test"]), "--out", str(out),
+           "--steps", "2000", *TINY]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env={**os.environ})
+    last = done.stderr.strip().splitlines()[-1]
+    assert done.returncode == 13, done.stderr[-2000:]
+    assert "env worker process died" in last and "--resume" in last, last
+    assert not out.exists()
+
+
 def test_evaluate_is_deterministic_and_the_same_for_any_worker_count(tiny_run, inits, tmp_path):
     """The same command twice, 1 or 2 workers, and two --shard halves --merge'd: one content
     hash (the second run of the same seed is the sharded one)."""
