@@ -15,6 +15,8 @@ this machine; README "Phase two" for the runs behind each choice):
   "constant" (DexArt's); "linear" anneals it to 0 at the run's last step (SB3's
   ``LinearSchedule``: each update's rate is ``lr`` times the share of ``--steps`` left after its
   rollout, so a run extended with ``--resume --steps`` continues from the longer run's schedule).
+  Toilet from the grasp prior, seed 0, linear: 42.5 % of 80 TRAIN episodes against 68.8 %
+  constant (results/choices/toilet-grasp-lr-linear-100k): not chosen.
 * ``log_std_init`` -1 (action noise std 0.37 in the [-1, 1] action scale; SB3's default 0 is
   std 1): the noise is a learned parameter, but in 100 k steps at lr 3e-4 it stays where it
   starts (the std-1 runs ended at log std -0.1 to 0.06 on every dimension), and at std 1 the
