@@ -267,11 +267,12 @@ class Trainer:
             _terminate_workers(venv)
             from stages.core.errors import SimulationError
 
-            kept = self.state.meta.get("steps", 0) if self.state else 0
+            kept = (f"the checkpoint at {self.state.meta.get('steps', 0)} steps is kept: fix the "
+                    "cause and rerun with --resume" if self.ckpt.exists() else
+                    "no checkpoint was written yet: fix the cause and rerun")
             raise SimulationError(
                 f"an env worker process died during training ({type(e).__name__}; its traceback is "
-                f"above); the checkpoint at {kept} steps is kept: fix the cause and rerun with "
-                "--resume") from e
+                f"above); {kept}") from e
         except BaseException:
             _terminate_workers(venv)
             raise

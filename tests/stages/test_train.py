@@ -136,6 +136,7 @@ def test_an_env_worker_that_dies_stops_training_with_one_line_not_a_hang(inits, 
     placement) ends dex train with a one-line error and status 13. SB3's own close after a
     failed step waits for replies already read and hung a run for good."""
     from stages.core.artifacts import read_artifact
+    from stages.rl.runs import checkpoint_path
     from stages.sim.tasks.inits import INIT_ARRAYS, write_inits_rows
 
     art = read_artifact(inits["train"], "dex.inits")
@@ -151,7 +152,9 @@ def test_an_env_worker_that_dies_stops_training_with_one_line_not_a_hang(inits, 
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env={**os.environ})
     last = done.stderr.strip().splitlines()[-1]
     assert done.returncode == 13, done.stderr[-2000:]
-    assert "env worker process died" in last and "--resume" in last, last
+    assert "env worker process died" in last, last
+    # it died before the first checkpoint (every 200 steps): none is claimed
+    assert "no checkpoint was written yet" in last and not checkpoint_path(out).exists(), last
     assert not out.exists()
 
 
