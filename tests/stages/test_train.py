@@ -380,16 +380,21 @@ def test_max_minutes_stops_at_a_checkpoint_and_resume_refuses_other_settings(ini
 
 def test_settings_of_a_run_stored_before_a_setting_existed_read_as_it_trained():
     """A run's stored settings lack the fields added after it: they read as what it trained
-    with (no grasp or palm bonus, progress always paid), not as today's defaults."""
+    with (no grasp or palm bonus, progress always paid, a constant learning rate), not as
+    today's defaults; an unknown schedule is refused by name."""
+    from stages.core.errors import UnknownNameError
     from stages.rl.config import RLSettings
 
     now = RLSettings()
     old = {k: v for k, v in now.to_dict().items()
            if k not in ("grasp_bonus", "grasp_bonus_scale", "palm_weight", "palm_bonus", "progress_gate",
-                        "palm_frame", "palm_lambda")}
+                        "palm_frame", "palm_lambda", "lr_schedule")}
     read = RLSettings.from_dict(old)
     assert (read.grasp_bonus, read.grasp_bonus_scale, read.palm_weight, read.palm_bonus,
             read.progress_gate, read.palm_frame) == (0.0, "flat", 1.0, 0.0, "none", "part")
+    assert read.lr_schedule == "constant"
+    with pytest.raises(UnknownNameError, match="lr schedule 'cosine'; expected one of constant, linear"):
+        RLSettings(lr_schedule="cosine")
     assert RLSettings.from_dict(now.to_dict()) == now
     reward = read.env_options()["reward"]
     assert (reward.palm_bonus, reward.progress_gate, reward.palm_frame) == (0.0, "none", "part")
@@ -428,13 +433,3 @@ def test_linear_lr_schedule_anneals_each_update_to_zero_at_the_last_step(inits):
         venv.close()
     assert got["constant"] == pytest.approx([1e-3] * 3)
     assert got["linear"] == pytest.approx([2e-3 / 3, 1e-3 / 3, 0.0])
-
-
-def test_a_run_stored_before_lr_schedule_existed_reads_as_constant():
-    from stages.core.errors import UnknownNameError
-    from stages.rl.config import RLSettings
-
-    old = {k: v for k, v in RLSettings().to_dict().items() if k != "lr_schedule"}
-    assert RLSettings.from_dict(old).lr_schedule == "constant"
-    with pytest.raises(UnknownNameError, match="lr schedule 'cosine'; expected one of constant, linear"):
-        RLSettings(lr_schedule="cosine")
