@@ -90,7 +90,8 @@ def load_optimizer_arrays(optimizer: torch.optim.Optimizer, arrays: dict[str, np
     state: dict[int, dict[str, Any]] = {}
     for name, value in arrays.items():
         index, key = name.split("/", 1)
-        state.setdefault(int(index), {})[key] = torch.from_numpy(np.ascontiguousarray(value))
+        # np.array, not np.ascontiguousarray: that makes Adam's 0-d step 1-d.
+        state.setdefault(int(index), {})[key] = torch.from_numpy(np.array(value, order="C"))
     current = optimizer.state_dict()
     groups = scalars.get("param_groups", current["param_groups"])
     for group, cur in zip(groups, current["param_groups"], strict=True):

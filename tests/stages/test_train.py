@@ -100,6 +100,12 @@ def test_resume_continues_the_step_count_and_the_curve(tiny_run, inits, tmp_path
     for got, was in zip(state.curve[:3], before.curve, strict=True):  # the earlier points kept
         assert got.keys() == was.keys()
         np.testing.assert_array_equal(list(got.values()), list(was.values()))
+    # Adam's state round-trips: the same arrays, each of the same shape, steps counted on.
+    assert state.optimizer.keys() == before.optimizer.keys()
+    for name, value in state.optimizer.items():
+        assert value.shape == before.optimizer[name].shape, name
+    steps = [n for n in state.optimizer if n.endswith("/step")]
+    assert steps and all(state.optimizer[n] > before.optimizer[n] for n in steps)
 
 
 def test_kill_9_then_resume_gives_an_unbroken_curve(inits, tmp_path):
