@@ -4,7 +4,7 @@
                                            [--per-object 10] [--split test]
 
 Takes `dex evaluate`'s episodes of the run's task (``--per-object`` per test object, its
-default seed, the run's own test inits unless ``--test-inits``), every k-th of them so that
+default seed, the run's own test inits on the test split unless ``--test-inits``), every k-th of them so that
 ``--episodes`` spread over the objects, and runs each with the deterministic policy as
 `dex evaluate` does. Prints per episode: the planned grasp's hand type (MGP and MGPR start
 from its palm position or pose with the hand open), the finger groups on the
@@ -43,7 +43,9 @@ def main() -> None:
     state, art = read_run(args.run)
     task, mode = state.meta["task"], state.meta["init_mode"]
     settings = RLSettings.from_dict(state.meta["settings"])
-    inits = args.test_inits or run_test_inits(art)
+    inits = args.test_inits
+    if inits is None and args.split == "test":  # dex evaluate's rule: the run's own test inits
+        inits = run_test_inits(art)
     kwargs = env_kwargs(task, args.split, mode, inits, settings.env_options(), "normal", None)
     episodes = episodes_for(task, args.split, mode, inits, args.per_object, 0, None)
     chosen = [e for e in episodes[:: max(1, len(episodes) // args.episodes)] if e.planned]
