@@ -24,10 +24,8 @@ import numpy as np
 import torch
 
 from stages.grasping.hand_map import HandType
-from stages.rl.config import RLSettings
-from stages.rl.envs import env_kwargs
-from stages.rl.evaluation import PolicySpec, _env_and_policy, episodes_for, run_episode
-from stages.rl.runs import read_run, run_test_inits
+from stages.rl.evaluation import env_and_policy, episodes_for, run_episode, run_policy_spec
+from stages.rl.runs import read_run
 from stages.sim.tasks.config import TASK_RULES
 
 
@@ -42,14 +40,10 @@ def main() -> None:
     torch.set_num_threads(1)
     state, art = read_run(args.run)
     task, mode = state.meta["task"], state.meta["init_mode"]
-    settings = RLSettings.from_dict(state.meta["settings"])
-    inits = args.test_inits
-    if inits is None and args.split == "test":  # dex evaluate's rule: the run's own test inits
-        inits = run_test_inits(art)
-    kwargs = env_kwargs(task, args.split, mode, inits, settings.env_options(), "normal", None)
+    spec, inits = run_policy_spec(state, art, args.split, "normal", args.test_inits)
     episodes = episodes_for(task, args.split, mode, inits, args.per_object, 0, None)
     chosen = [e for e in episodes[:: max(1, len(episodes) // args.episodes)] if e.planned]
-    env, policy = _env_and_policy(PolicySpec(task, kwargs, state.policy))
+    env, policy = env_and_policy(spec)
     need = TASK_RULES[task].grasp.min_finger_groups
     print(f"{args.run}: {task} {mode}, {state.steps} steps; {len(chosen)} of {len(episodes)} "
           f"{args.split} episodes; 'grasped' needs {need} finger groups")

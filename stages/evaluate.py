@@ -11,10 +11,10 @@ Example:
 The run's policy acts deterministically (the Gaussian's mean) in the run's own env settings
 (hand action, grasp start, reward, horizon) on `--episodes-per-object` placements of every
 object of `--split`: the first placements of `--test-inits` (a `dex plan-inits` artifact of
-that split and workspace; the run's own `--test-inits` by default), the same for every init
-mode; a placement where the grasp prior planned nothing is a failure of the grasp-based modes
-(and one where MGP's start, the grasp's position at the home palm rotation, is out of the arm's
-reach, a failure of MGP).
+that split and workspace; by default, on the test split in the normal workspace, the run's
+own `--test-inits`), the same for every init mode; a placement where the grasp prior planned
+nothing is a failure of the grasp-based modes (and one where MGP's start, the grasp's
+position at the home palm rotation, is out of the arm's reach, a failure of MGP).
 Each episode's env draws come from `--seed`, the episode's object and placement, so the same
 command gives the same numbers, and 1 or N `--workers` give the same numbers; `--shard i/n`
 plays the i-th of n contiguous parts of the episode list, and `--merge` joins the shards into
@@ -122,10 +122,8 @@ def _evaluate(cfg: EvaluateConfig):
 
     from stages.core.artifacts import read_artifact
     from stages.datasets.parallel import Shard
-    from stages.rl.config import RLSettings
-    from stages.rl.envs import env_kwargs
-    from stages.rl.evaluation import Evaluator, PolicySpec, episodes_for
-    from stages.rl.runs import read_run, run_test_inits
+    from stages.rl.evaluation import Evaluator, episodes_for, run_policy_spec
+    from stages.rl.runs import read_run
     from stages.sim.objects import objects_identity
 
     assert cfg.run is not None
@@ -135,23 +133,15 @@ def _evaluate(cfg: EvaluateConfig):
         typer.echo(f"note: {cfg.run} is a checkpoint at {m['steps']} of {m['target_steps']} steps",
                    err=True)
     task, mode = m["task"], m["init_mode"]
-    settings = RLSettings.from_dict(m["settings"])
-    inits = cfg.test_inits
-    # A run's own --test-inits were planned for its curve: test objects, normal workspace.
-    if inits is None and cfg.split == "test" and cfg.workspace == "normal":
-        inits = run_test_inits(run_art)
-    if mode != "fixed" and inits is None:
-        raise ConfigError(f"{cfg.run} starts from planned grasps; pass --test-inits INITS.zarr of "
-                          f"the {cfg.split} split")
-    kwargs = env_kwargs(task, cfg.split, mode, inits, settings.env_options(), cfg.workspace,
-                        cfg.objects)
+    spec, inits = run_policy_spec(state, run_art, cfg.split, cfg.workspace, cfg.test_inits,
+                                  cfg.objects)
     episodes = episodes_for(task, cfg.split, mode, inits, cfg.episodes_per_object, cfg.seed,
                             cfg.objects)
     total = len(episodes)
     chosen = (Shard.parse(cfg.shard) if cfg.shard else Shard(0, 1)).indices(total)
     episodes = episodes[chosen.start:chosen.stop]
     with Evaluator(cfg.workers) as evaluator:
-        results = evaluator.run(PolicySpec(task, kwargs, state.policy), episodes,
+        results = evaluator.run(spec, episodes,
                                 desc=f"{task} {mode} episodes")
     arrays = {
         "instance": np.array([e.instance for e in episodes], dtype=np.int32),

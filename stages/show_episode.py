@@ -5,10 +5,11 @@ Example:
     dex show-episode runs/laptop-grasp-0.zarr --instance 3 --seed 0 --out episode.gif
     dex show-episode runs/laptop-grasp-0.zarr --instance 3 --placement-seed 1 --every 2 --size 320 --out episode.gif
 
-The run's deterministic policy in its own env settings on TEST object `--instance` at
-placement seed `--placement-seed` (planned in the run's `--test-inits` for the grasp-based
-modes, or `--test-inits`), the env's draws seeded by `--seed` as `dex evaluate` seeds them: the
-episode `dex evaluate --seed S` scores for that placement. Every `--every`-th control step is
+The run's deterministic policy in its own env settings on object `--instance` of `--split`
+at placement seed `--placement-seed` (for the grasp-based modes, planned in `--test-inits`, or
+on the test split in the normal workspace in the run's own `--test-inits`, as `dex evaluate`
+takes them), the env's draws seeded by `--seed` as `dex evaluate` seeds them: the episode
+`dex evaluate --seed S` scores for that placement. Every `--every`-th control step is
 rendered by pybullet's TinyRenderer from a camera looking at the object, with the step, the
 task progress, the finger groups on the part and success written on it.
 """
@@ -79,22 +80,16 @@ def run(cfg: ShowEpisodeConfig) -> Path:
     from PIL import Image, ImageDraw
 
     from stages.core.files import write_file_atomically
-    from stages.rl.config import RLSettings
-    from stages.rl.envs import env_kwargs, make_env
-    from stages.rl.evaluation import Episode, _reset_seed, run_episode
+    from stages.rl.envs import make_env
+    from stages.rl.evaluation import Episode, _reset_seed, run_episode, run_policy_spec
     from stages.rl.policy import inference_policy
-    from stages.rl.runs import read_run, run_test_inits
+    from stages.rl.runs import read_run
 
     state, art = read_run(cfg.run)
-    m = state.meta
-    task, mode = m["task"], m["init_mode"]
-    settings = RLSettings.from_dict(m["settings"])
-    inits = cfg.test_inits if cfg.test_inits is not None else run_test_inits(art)
-    if mode != "fixed" and inits is None:
-        raise ConfigError(f"{cfg.run} starts from planned grasps; pass --test-inits INITS.zarr")
-    env = make_env(task, env_kwargs(task, cfg.split, mode, inits, settings.env_options(),
-                                    cfg.workspace, cfg.objects))
-    policy = inference_policy(env.observation_space, env.action_space, state.policy)
+    task, mode = state.meta["task"], state.meta["init_mode"]
+    spec, _ = run_policy_spec(state, art, cfg.split, cfg.workspace, cfg.test_inits, cfg.objects)
+    env = make_env(task, spec.env_kwargs)
+    policy = inference_policy(env.observation_space, env.action_space, spec.weights)
     frames: list[Image.Image] = []
 
     def frame(env, info) -> None:

@@ -95,10 +95,36 @@ class PolicySpec:
     weights: dict[str, np.ndarray]
 
 
+def run_policy_spec(run: Any, run_art: Any, split: str, workspace: str, inits: Path | None,
+                    objects_dir: Path | None = None) -> tuple[PolicySpec, Path | None]:
+    """A run's policy in its own env settings (hand action, grasp start, reward, horizon) on
+    ``split`` in ``workspace``, and the inits its episodes start from.
+
+    ``run`` and ``run_art`` are what `stages.rl.runs.read_run` returns. The inits are ``inits``,
+    or else the run's own ``--test-inits`` where they fit: they were planned for its curve, on the
+    test objects in the normal workspace. A grasp-based run with no inits is a ConfigError.
+    """
+    from stages.rl.config import RLSettings
+    from stages.rl.envs import env_kwargs
+    from stages.rl.runs import run_test_inits
+
+    task, mode = run.meta["task"], run.meta["init_mode"]
+    if inits is None and split == "test" and workspace == "normal":
+        inits = run_test_inits(run_art)
+    if mode != "fixed" and inits is None:
+        raise ConfigError(f"{run_art.path} starts from planned grasps; pass --test-inits "
+                          f"INITS.zarr of the {split} split ({workspace} workspace)")
+    options = RLSettings.from_dict(run.meta["settings"]).env_options()
+    kwargs = env_kwargs(task, split, mode, inits, options, workspace, objects_dir)
+    return PolicySpec(task, kwargs, run.policy), inits
+
+
 _CACHE: dict[str, Any] = {}
 
 
-def _env_and_policy(spec: PolicySpec) -> tuple[Any, Any]:
+def env_and_policy(spec: PolicySpec) -> tuple[Any, Any]:
+    """The env and inference policy of ``spec``, kept per process and reused while the env's
+    options stay the same (the weights are loaded every call)."""
     from stages.core.jsonable import canonical_json, to_jsonable
     from stages.rl.envs import make_env
     from stages.rl.policy import inference_policy, load_state_arrays
@@ -147,7 +173,7 @@ def _run_chunk(job: tuple[PolicySpec, list[tuple[int, Episode]]]) -> list[tuple[
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        env, policy = _env_and_policy(spec)
+        env, policy = env_and_policy(spec)
         return [(k, run_episode(env, policy, ep) if ep.planned else dict.fromkeys(RESULT_KEYS, 0.0)) for k, ep in chunk]
     finally:
         torch.set_num_threads(threads)

@@ -301,6 +301,12 @@ def test_bad_inputs_are_one_line_errors(tmp_path, tiny_run):
         (["evaluate", str(tiny_run), "--shard", "2/2", "--out", str(tmp_path / "e.zarr")], 8),
         (["evaluate", "--merge", str(tmp_path / "none.zarr"), "--out", str(tmp_path / "e.zarr")], 3),
         (["evaluate", str(tiny_run), str(tiny_run), "--out", str(tmp_path / "e.zarr")], 8),
+        # The run's own test inits hold test objects in the normal workspace: another split or
+        # workspace needs its own, not those paired with other objects or placements.
+        (["evaluate", str(tiny_run), "--split", "train", "--out", str(tmp_path / "e.zarr")], 8),
+        (["evaluate", str(tiny_run), "--workspace", "big", "--out", str(tmp_path / "e.zarr")], 8),
+        (["show-episode", str(tiny_run), "--split", "train", "--out", str(tmp_path / "e.gif")], 8),
+        (["show-episode", str(tiny_run), "--workspace", "big", "--out", str(tmp_path / "e.gif")], 8),
     ]
     for args, code in cases:
         result = runner.invoke(app, args)
