@@ -9,10 +9,12 @@ default seed, the run's own test inits on the test split unless ``--test-inits``
 `dex evaluate` does. Prints per episode: the planned grasp's hand type (MGP and MGPR start
 from its palm position or pose with the hand open), the finger groups on the
 functional part (mean over the steps, the most at any step, the share of steps with at least
-the task's "grasped" count), the highest progress, the highest lift of the object's base (the
+the task's "grasped" count), the share of steps with the palm on it, the highest progress, the
+share of steps past the progress that success needs, the share of those "grasped" (the
+laptop's and toilet's rule is both at once) and the share with the finger groups alone, the highest lift of the object's base (the
 bucket's success needs 0.25 m), the share of steps "grasped", and whether it succeeded. It
 tells where a policy stops: never touching the part, touching without holding, holding without
-moving it, or moving it without lifting. No learning is involved and nothing is written.
+moving it, moving it without holding it, or moving it without lifting. No learning is involved and nothing is written.
 """
 
 from __future__ import annotations
@@ -44,11 +46,16 @@ def main() -> None:
     episodes = episodes_for(task, args.split, mode, inits, args.per_object, 0, None)
     chosen = [e for e in episodes[:: max(1, len(episodes) // args.episodes)] if e.planned]
     env, policy = env_and_policy(spec)
-    need = TASK_RULES[task].grasp.min_finger_groups
+    rules = TASK_RULES[task]
+    need = rules.grasp.min_finger_groups
+    past = rules.success_progress  # the progress success needs (None: the faucet's angle)
     print(f"{args.run}: {task} {mode}, {state.steps} steps; {len(chosen)} of {len(episodes)} "
-          f"{args.split} episodes; 'grasped' needs {need} finger groups")
+          f"{args.split} episodes; 'grasped' needs {need} finger groups"
+          + (" and the palm on the part" if rules.grasp.needs_palm else ""))
     print(f"{'object':>6s} {'start':>10s} {'groups mean':>11s} {'max':>4s} {f'>={need} %':>6s} "
-          f"{'progress max':>12s} {'lift max m':>10s} {'grasped %':>9s} {'success':>7s}")
+          f"{'palm %':>6s} {'progress max':>12s} {'past %':>6s} {'held past %':>11s} "
+          f"{f'>={need} past %':>11s} "
+          f"{'lift max m':>10s} {'grasped %':>9s} {'success':>7s}")
     for ep in chosen:
         infos: list[dict] = []
         result = run_episode(env, policy, ep, frame=lambda _env, info, out=infos: out.append(info))
@@ -56,11 +63,19 @@ def main() -> None:
         groups = np.array([s["finger_groups"] for s in steps], dtype=float)
         progress = max(float(s["progress"]) for s in steps)
         lift = max(float(s["lift_m"]) for s in steps)
-        grasped = np.mean([bool(s["grasped"]) for s in steps])
+        held = np.array([bool(s["grasped"]) for s in steps])
+        palm = np.mean([bool(s["palm_contact"]) for s in steps])
+        # Steps with the part past the progress success needs, and the share of those held.
+        beyond = (np.array([float(s["progress"]) for s in steps]) > past) if past is not None else None
+        past_pct = f"{100 * beyond.mean():6.0f}" if beyond is not None else f"{'-':>6s}"
+        some = beyond is not None and beyond.any()
+        held_past = f"{100 * held[beyond].mean():11.0f}" if some else f"{'-':>11s}"
+        fingers_past = f"{100 * (groups[beyond] >= need).mean():11.0f}" if some else f"{'-':>11s}"
         start = HandType(ep.hand_type).name.lower() if ep.hand_type >= 0 else "-"
         print(f"{ep.instance:6d} {start:>10s} {groups.mean():11.2f} {int(groups.max()):4d} "
-              f"{100 * np.mean(groups >= need):6.0f} {progress:12.2f} {lift:10.3f} "
-              f"{100 * grasped:9.0f} {'yes' if result['success'] else 'no':>7s}")
+              f"{100 * np.mean(groups >= need):6.0f} {100 * palm:6.0f} {progress:12.2f} {past_pct} "
+              f"{held_past} {fingers_past} {lift:10.3f} {100 * held.mean():9.0f} "
+              f"{'yes' if result['success'] else 'no':>7s}")
     env.close()
 
 
