@@ -4,17 +4,18 @@
                                            [--per-object 10] [--split test]
 
 Takes `dex evaluate`'s episodes of the run's task (``--per-object`` per test object, its
-default seed, the run's own test inits on the test split unless ``--test-inits``), every k-th of them so that
-``--episodes`` spread over the objects, and runs each with the deterministic policy as
-`dex evaluate` does. Prints per episode: the planned grasp's hand type (MGP and MGPR start
-from its palm position or pose with the hand open), the finger groups on the
+default seed, the run's own test inits on the test split unless ``--test-inits``), every k-th
+of them so that ``--episodes`` spread over the objects, and runs each with the deterministic
+policy as `dex evaluate` does. Prints per episode: the planned grasp's hand type (MGP and
+MGPR start from its palm position or pose with the hand open), the finger groups on the
 functional part (mean over the steps, the most at any step, the share of steps with at least
 the task's "grasped" count), the share of steps with the palm on it, the highest progress, the
 share of steps past the progress that success needs, the share of those "grasped" (the
-laptop's and toilet's rule is both at once) and the share with the finger groups alone, the highest lift of the object's base (the
-bucket's success needs 0.25 m), the share of steps "grasped", and whether it succeeded. It
-tells where a policy stops: never touching the part, touching without holding, holding without
-moving it, moving it without holding it, or moving it without lifting. No learning is involved and nothing is written.
+laptop's and toilet's rule is both at once) and the share with the finger groups alone, the
+highest lift of the object's base (the bucket's success needs 0.25 m), the share of steps
+"grasped", and whether it succeeded. It tells where a policy stops: never touching the part,
+touching without holding, holding without moving it, moving it without holding it, or moving it
+without lifting. No learning is involved and nothing is written.
 """
 
 from __future__ import annotations
@@ -61,19 +62,19 @@ def main() -> None:
         result = run_episode(env, policy, ep, frame=lambda _env, info, out=infos: out.append(info))
         steps = infos[1:]  # the reset's info is the start, not a step
         groups = np.array([s["finger_groups"] for s in steps], dtype=float)
-        progress = max(float(s["progress"]) for s in steps)
+        progress = np.array([float(s["progress"]) for s in steps])
         lift = max(float(s["lift_m"]) for s in steps)
         held = np.array([bool(s["grasped"]) for s in steps])
         palm = np.mean([bool(s["palm_contact"]) for s in steps])
         # Steps with the part past the progress success needs, and the share of those held.
-        beyond = (np.array([float(s["progress"]) for s in steps]) > past) if past is not None else None
+        beyond = progress > past if past is not None else None
         past_pct = f"{100 * beyond.mean():6.0f}" if beyond is not None else f"{'-':>6s}"
         some = beyond is not None and beyond.any()
         held_past = f"{100 * held[beyond].mean():11.0f}" if some else f"{'-':>11s}"
         fingers_past = f"{100 * (groups[beyond] >= need).mean():11.0f}" if some else f"{'-':>11s}"
         start = HandType(ep.hand_type).name.lower() if ep.hand_type >= 0 else "-"
         print(f"{ep.instance:6d} {start:>10s} {groups.mean():11.2f} {int(groups.max()):4d} "
-              f"{100 * np.mean(groups >= need):6.0f} {100 * palm:6.0f} {progress:12.2f} {past_pct} "
+              f"{100 * np.mean(groups >= need):6.0f} {100 * palm:6.0f} {progress.max():12.2f} {past_pct} "
               f"{held_past} {fingers_past} {lift:10.3f} {100 * held.mean():9.0f} "
               f"{'yes' if result['success'] else 'no':>7s}")
     env.close()

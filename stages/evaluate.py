@@ -141,8 +141,7 @@ def _evaluate(cfg: EvaluateConfig):
     chosen = (Shard.parse(cfg.shard) if cfg.shard else Shard(0, 1)).indices(total)
     episodes = episodes[chosen.start:chosen.stop]
     with Evaluator(cfg.workers) as evaluator:
-        results = evaluator.run(spec, episodes,
-                                desc=f"{task} {mode} episodes")
+        results = evaluator.run(spec, episodes, desc=f"{task} {mode} episodes")
     arrays = {
         "instance": np.array([e.instance for e in episodes], dtype=np.int32),
         "placement_seed": np.array([e.placement_seed for e in episodes], dtype=np.int32),

@@ -20,12 +20,16 @@ import multiprocessing
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from stages.core.errors import ConfigError
 from stages.core.seeding import derive_seed
+
+if TYPE_CHECKING:
+    from stages.core.artifacts import Artifact
+    from stages.rl.runs import RunState
 
 # Per episode, what an evaluation records (arrays of a dex.eval artifact and of a run's curve).
 RESULT_KEYS: tuple[str, ...] = ("success", "progress", "max_progress", "return", "length",
@@ -95,7 +99,7 @@ class PolicySpec:
     weights: dict[str, np.ndarray]
 
 
-def run_policy_spec(run: Any, run_art: Any, split: str, workspace: str, inits: Path | None,
+def run_policy_spec(run: RunState, run_art: Artifact, split: str, workspace: str, inits: Path | None,
                     objects_dir: Path | None = None) -> tuple[PolicySpec, Path | None]:
     """A run's policy in its own env settings (hand action, grasp start, reward, horizon) on
     ``split`` in ``workspace``, and the inits its episodes start from.
