@@ -204,6 +204,7 @@ def cli(
     palm_lambda: Annotated[float, typer.Option(help="Ceiling of the palm's -distance in r_finger (m, <= 0).")] = RLSettings.palm_lambda,
     palm_bonus: Annotated[float, typer.Option(help="Reward per step with the palm on the part, times progress (laptop, faucet).")] = RLSettings.palm_bonus,
     progress_gate: Annotated[str, typer.Option(help="Progress pays: always (none), while fingers hold the part (fingers), or grasped.")] = RLSettings.progress_gate,
+    progress_gate_floor: Annotated[float, typer.Option(help="Share of progress paid while --progress-gate's rule does not hold (0 to 1).")] = RLSettings.progress_gate_floor,
     palm_frame: Annotated[str, typer.Option(help="What r_palm holds the palm's turn to: task (the part; the bucket's base), part or base.")] = RLSettings.palm_frame,
     completion: Annotated[str, typer.Option(help="Completion bonus delta (H - t): per_step (each success step, the episode runs on) or terminal (once; the episode ends at success, as DexArt's laptop and faucet).")] = RLSettings.completion,
     completion_delta: Annotated[float, typer.Option(help="delta of the completion bonus (DexArt's laptop and faucet: 1.2, terminal).")] = RLSettings.completion_delta,
@@ -224,7 +225,7 @@ def cli(
         grasp_press_s=grasp_press_s, grasp_press_mps=grasp_press_mps,
         twist_origin=twist_origin, finger_target=finger_target, grasp_bonus=grasp_bonus, grasp_bonus_scale=grasp_bonus_scale,
         palm_weight=palm_weight, palm_lambda=palm_lambda, palm_bonus=palm_bonus, progress_gate=progress_gate,
-        palm_frame=palm_frame, completion=completion, completion_delta=completion_delta,
+        progress_gate_floor=progress_gate_floor, palm_frame=palm_frame, completion=completion, completion_delta=completion_delta,
         horizon=horizon, solver_iterations=solver_iterations,
         workspace=workspace)
     run(TrainConfig(task=task, out=out, init=init, inits=inits, test_inits=test_inits,

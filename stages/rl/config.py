@@ -81,7 +81,7 @@ from stages.sim.tasks.config import INIT_MODES, EnvConfig, RewardConfig, check_c
 LR_SCHEDULES: tuple[str, ...] = ("constant", "linear")
 # What a setting added later meant in runs stored before it (their behaviour then).
 _ABSENT: dict[str, Any] = {"lr_schedule": "constant", "grasp_bonus": 0.0, "grasp_bonus_scale": "flat", "palm_weight": 1.0,
-                           "palm_lambda": -0.03, "palm_bonus": 0.0, "progress_gate": "none", "palm_frame": "part",
+                           "palm_lambda": -0.03, "palm_bonus": 0.0, "progress_gate": "none", "progress_gate_floor": 0.0, "palm_frame": "part",
                            "completion": "per_step", "completion_delta": 0.01}
 
 
@@ -133,6 +133,8 @@ class RLSettings:
             task's progress (ours; laptop and faucet, whose success needs the palm on it).
         progress_gate: when r_co's progress pays: "none" (always, the paper's), "fingers"
             (while the grasp rule's number of finger groups touch the part) or "grasped".
+        progress_gate_floor: the share of progress paid while the gate's rule does not hold
+            (0: none; 1: as ungated).
         palm_frame: what r_palm holds the palm's turn to: "task" (the functional part; the
             bucket's base, whose bail turns in the hook), "part" or "base".
         completion: how r_co's completion bonus delta (H_s - H_c) pays: "per_step" (on every
@@ -175,6 +177,7 @@ class RLSettings:
     palm_lambda: float = -0.03
     palm_bonus: float = 1.0
     progress_gate: str = "none"
+    progress_gate_floor: float = 0.0
     palm_frame: str = "task"
     completion: str = "per_step"
     completion_delta: float = 0.01
@@ -225,6 +228,7 @@ class RLSettings:
                                        palm_lambda=self.palm_lambda,
                                        palm_bonus=self.palm_bonus,
                                        progress_gate=self.progress_gate,
+                                       progress_gate_floor=self.progress_gate_floor,
                                        palm_frame=self.palm_frame,
                                        completion=self.completion,
                                        completion_delta=self.completion_delta)}

@@ -245,6 +245,11 @@ def test_progress_gate_pays_progress_only_while_the_hand_holds_the_part(env):
         with rewarded(env, RewardConfig(finger_target="goal_point", progress_gate=gate)):
             got = [env._reward_terms(s, s, env._status(s))["progress_term"] for s in (held, loose, far)]
         assert got == pytest.approx([progress if p else 0.0 for p in pays]), gate
+        # With a floor f, a shut gate pays f x progress and an open one all of it.
+        with rewarded(env, RewardConfig(finger_target="goal_point", progress_gate=gate,
+                                        progress_gate_floor=0.3)):
+            got = [env._reward_terms(s, s, env._status(s))["progress_term"] for s in (held, loose, far)]
+        assert got == pytest.approx([progress if p else 0.3 * progress for p in pays]), gate
 
 
 @pytest.mark.parametrize("field, value, says", [
@@ -255,6 +260,8 @@ def test_progress_gate_pays_progress_only_while_the_hand_holds_the_part(env):
     ("palm_bonus", -0.5, "reward.palm_bonus must be >= 0"),
     ("alpha", float("nan"), "reward.alpha must be a finite number"),
     ("progress_gate", "always", "progress_gate"),
+    ("progress_gate_floor", 1.5, "reward.progress_gate_floor must be <= 1"),
+    ("progress_gate_floor", float("nan"), "reward.progress_gate_floor must be a finite number"),
     ("palm_frame", "lid", "palm_frame"),
 ])
 def test_reward_config_rejects_out_of_range_coefficients(field, value, says):

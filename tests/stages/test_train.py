@@ -400,7 +400,7 @@ def test_settings_of_a_run_stored_before_a_setting_existed_read_as_it_trained():
     now = RLSettings()
     old = {k: v for k, v in now.to_dict().items()
            if k not in ("grasp_bonus", "grasp_bonus_scale", "palm_weight", "palm_bonus", "progress_gate",
-                        "palm_frame", "palm_lambda", "lr_schedule")}
+                        "progress_gate_floor", "palm_frame", "palm_lambda", "lr_schedule")}
     read = RLSettings.from_dict(old)
     assert (read.grasp_bonus, read.grasp_bonus_scale, read.palm_weight, read.palm_bonus,
             read.progress_gate, read.palm_frame) == (0.0, "flat", 1.0, 0.0, "none", "part")
@@ -410,6 +410,7 @@ def test_settings_of_a_run_stored_before_a_setting_existed_read_as_it_trained():
     assert RLSettings.from_dict(now.to_dict()) == now
     reward = read.env_options()["reward"]
     assert (reward.palm_bonus, reward.progress_gate, reward.palm_frame) == (0.0, "none", "part")
+    assert read.progress_gate_floor == reward.progress_gate_floor == 0.0
     assert reward.palm_lambda == reward.finger_lambda == -0.03
     assert now.env_options()["reward"].palm_bonus == now.palm_bonus
 

@@ -392,7 +392,7 @@ class ArticulationEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         progress = self.task_progress(status)
         held = {"none": True, "grasped": status["grasped"],
                 "fingers": status["finger_groups"] >= self.rules.grasp.min_finger_groups}
-        progress_term = progress if held[rc.progress_gate] else 0.0
+        progress_term = progress if held[rc.progress_gate] else rc.progress_gate_floor * progress
         completion_bonus = (rc.completion_delta * (self.cfg.horizon - self.t)
                             if status["success"] else 0.0)
         grasp_bonus = rc.grasp_bonus if status["grasped"] else 0.0

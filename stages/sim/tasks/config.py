@@ -57,6 +57,9 @@ How the text is read where it leaves room:
 * ``progress_gate`` (ours, "none" by default, the paper's): r_co's ``Progress(task)`` is paid
   only while the hand holds the part ("fingers": the grasp rule's number of finger groups on
   it; "grasped": the whole rule); the two bonuses above use the ungated progress.
+  ``progress_gate_floor`` (0 by default) is the share of progress paid while the gate is shut:
+  r_co's term is ``Progress(task) * (f + (1 - f) * held)``, between the paper's (1) and a hard
+  gate (0).
 * ``Progress(task)``: the object's progress (0 at the start state, 1 done); for the bucket,
   whose success also needs the base lifted, the mean of the handle's progress and the lift's
   share of the required lift (capped at 1), so that lifting is rewarded before it succeeds. The
@@ -139,6 +142,10 @@ class RewardConfig:
     # "grasped", only while the whole grasp rule holds. Laptop policies flicked the lid open
     # in about 20 steps and let go: an open lid paid its progress without a hand on it.
     progress_gate: str = "none"
+    # The share of Progress(task) that r_co pays while progress_gate's rule does not hold, in
+    # [0, 1] (ours; 0: a hard gate). Gated hard on "grasped", a laptop policy learned to hold
+    # the lid with the palm and not open it; ungated, to open it with the palm off.
+    progress_gate_floor: float = 0.0
     # Y_object of r_palm: "task" (the task's TaskRules.palm_follows: the functional part, but the
     # bucket's base), "part" or "base" (see the module docstring).
     palm_frame: str = "task"
@@ -154,7 +161,8 @@ class RewardConfig:
         # Every coefficient is a weight or bonus >= 0, but the lambdas (ceilings on -distance, <= 0)
         # and gamma (a cap in rad, > 0).
         bounds = {"finger_lambda": {"high": 0.0}, "palm_lambda": {"high": 0.0},
-                  "palm_gamma": {"low": 0.0, "low_open": True}}
+                  "palm_gamma": {"low": 0.0, "low_open": True},
+                  "progress_gate_floor": {"low": 0.0, "high": 1.0}}
         choices = {"finger_target": FINGER_TARGETS, "grasp_bonus_scale": GRASP_BONUS_SCALES,
                    "progress_gate": PROGRESS_GATES, "palm_frame": PALM_FRAMES,
                    "completion": COMPLETIONS}
