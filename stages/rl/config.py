@@ -48,8 +48,9 @@ this machine; README "Phase two" for the runs behind each choice):
   stays "none": gated on two finger groups, the policy held the lid and stopped opening it
   (0 % and progress 0.12-0.21 to 50 k); from a palm-pressed start (``grasp_press_s`` 0.6),
   gated on "grasped" it held the lid with the palm shut (0 % of 80 TRAIN episodes), and with
-  ``progress_gate_floor`` 0.3 the same (0 %, progress 0.20). ``palm_lambda`` stays at the fingertips' 3 cm: with the
-  palm pulled to 2 mm (and std 0.37) the laptop made 7.5 % of 80 TRAIN episodes, as without it.
+  ``progress_gate_floor`` 0.3 the same (0 %, progress 0.20). ``palm_lambda`` stays at the
+  fingertips' 3 cm: with the palm pulled to 2 mm (and std 0.37) the laptop made 7.5 % of 80
+  TRAIN episodes, as without it.
 * ``grasp_press_s`` 0 and ``twist_origin`` "palm" (off): the laptop's palm pressed toward the
   lid before the first step (0.3 s) gave 8.3 % of 120 test episodes at 100 k, and with the
   action's turns about the hinge 7.5 %, against 12.5 % without either (results/choices/), though
