@@ -1,6 +1,6 @@
 """Where the bucket's prior finds no power wrap: the room between the lowered bail and the wall.
 
-    .venv/bin/python bench/bucket_bail.py [--split test] [--inits INITS.zarr] [EVAL.zarr ...]
+    .venv/bin/python bench/bucket_bail.py [--split test] [--inits INITS.zarr] [--probe N] [EVAL.zarr ...]
 
 Every bucket starts with its bail tipped down to its joint stop (at most 1.45 rad), towards
 the robot. A power wrap or hook closes fingers round the bar, so one finger (or the thumb)
@@ -9,7 +9,10 @@ the body shape, the gap between the bar's surface (the grip's, where there is on
 wall at the bail's apex (the bail's widest point off the wall), the apex's height against the
 rim, the thinnest finger part of the hand's collision model (for comparison), and, from an
 inits artifact (`dex plan-inits`), the planned hand types per instance; from `dex evaluate`
-artifacts of that split, the successes per instance and hand type.
+artifacts of that split, the successes per instance and hand type. With ``--probe N``, the first
+N placements of each instance are captured and their power-wrap candidates (the prior's
+proposer with 200 grasps, PointNet1 of ``--model``) checked against the capture's bucket body
+and bail points at the check's 3 mm margin and at none: how many candidates touch each.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+import torch
 
 
 def apex_gap(instance) -> tuple[float, float, float]:
@@ -33,12 +37,59 @@ def apex_gap(instance) -> tuple[float, float, float]:
     return apex_x - radius - wall, apex_z, p["height_m"]
 
 
+def probe_power_wraps(split: str, index: int, seeds: range, model: Path) -> str:
+    """Per placement: power-wrap candidates, and how many touch the body / the bail / either,
+    at 3 mm and 0 mm margins."""
+    from stages.core.seeding import derive_seed
+    from stages.datasets.scenes import ModelSegmenter, capture_sim_scene
+    from stages.datasets.views import SceneView
+    from stages.grasping.collision import CloudCollisionChecker
+    from stages.grasping.hand_map import hand_shape_poses, hand_types_named, map_to_hand_types
+    from stages.grasping.prior import GraspPrior, MapSettings, PriorSettings
+    from stages.grasping.proposers import GraspScene
+    from stages.sim.layout import PointLabel
+
+    settings = PriorSettings(max_grasps=200, mapping=MapSettings(hand_types=("power_wrap",)))
+    prior = GraspPrior("bucket", settings, ModelSegmenter(model, "bucket", settings.seed))
+    m = settings.mapping
+    view = SceneView("bucket", split, index)
+    parts = []
+    try:
+        for seed in seeds:
+            capture = capture_sim_scene(view, seed)
+            points, labels = np.asarray(capture.points, np.float64), np.asarray(capture.labels)
+            mask = prior.segmenter("bucket", capture.points.astype(np.float32), capture.labels, seed)
+            cam = capture.camera
+            scene = GraspScene(points, mask, cam.T_robot_cam, cam.K, (cam.width, cam.height))
+            grasps = prior.proposer.propose(scene, settings.max_grasps, derive_seed(settings.seed, seed))
+            found = map_to_hand_types(grasps, prior.table, m.width_clearance_m, m.pregrasp_opening_m,
+                                      m.pregrasp_backoff_m, hand_types_named(m.hand_types))
+            shapes = hand_shape_poses(prior.model, found.palm_pose, found.hand_qpos)
+            text = []
+            for margin in (0.003, 0.0):
+                body, bail = (CloudCollisionChecker(points[labels == lab], prior.model.shapes, margin)
+                              .collides(shapes) for lab in (PointLabel.OBJECT_BODY, PointLabel.FUNCTIONAL_PART))
+                text.append(f"{1000 * margin:.0f} mm: body {body.sum()}, bail {bail.sum()}, "
+                            f"clear {(~body & ~bail).sum()}")
+            parts.append(f"seed {seed}: {len(found)} candidates; " + "; ".join(text))
+    finally:
+        view.close()
+    return " | ".join(parts)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("evals", nargs="*", type=Path, help="dex evaluate artifacts of --split")
     parser.add_argument("--split", default="test")
     parser.add_argument("--inits", type=Path, help="a dex plan-inits artifact of the bucket")
+    parser.add_argument("--probe", type=int, default=0,
+                        help="placements per instance whose power-wrap candidates are checked")
+    parser.add_argument("--model", type=Path, default=Path("results/bucket/seg.zarr"),
+                        help="PointNet1 for --probe (dex train-seg)")
     args = parser.parse_args()
+    if args.probe < 0:
+        parser.error(f"--probe must be 0 or more, got {args.probe}")
+    torch.set_num_threads(1)
 
     from stages.core.artifacts import read_artifact
     from stages.grasping.collision import hand_collision_shapes
@@ -72,6 +123,8 @@ def main() -> None:
         if index in wins:
             line += "; evaluated " + ", ".join(f"{k} {v}" for k, v in sorted(wins[index].items()))
         print(line)
+        if args.probe and gap < 0.045:
+            print("      power wraps, " + probe_power_wraps(args.split, index, range(args.probe), args.model))
     print(f"gaps: median {1000 * np.median(rows):.1f} mm, under 45 mm on {sum(g < 0.045 for g in rows)} "
           f"of {len(rows)} instances")
 
