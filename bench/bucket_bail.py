@@ -9,8 +9,8 @@ the body shape, the gap between the bar's surface (the grip's, where there is on
 wall at the bail's apex (the bail's widest point off the wall), the apex's height against the
 rim, the thinnest finger part of the hand's collision model (for comparison), and, from an
 inits artifact (`dex plan-inits`), the planned hand types per instance; from `dex evaluate`
-artifacts of that split, the successes per instance and hand type. With ``--probe N``, the first
-N placements of each instance are captured and their power-wrap candidates (the prior's
+artifacts of that split, the successes per instance and hand type. With ``--probe N``, placement
+seeds 0 to N - 1 of each instance with under 45 mm are captured and their power-wrap candidates (the prior's
 proposer with 200 grasps, PointNet1 of ``--model``) checked against the capture's bucket body
 and bail points at the check's 3 mm margin and at none: how many candidates touch each.
 """
