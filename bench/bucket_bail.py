@@ -24,6 +24,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+# Instances with less room than this between bail and wall are the ones --probe checks.
+TIGHT_GAP_M = 0.045
+
 
 def apex_gap(instance) -> tuple[float, float, float]:
     """(gap between bar surface and wall at the apex, apex height, rim height), metres."""
@@ -37,20 +40,27 @@ def apex_gap(instance) -> tuple[float, float, float]:
     return apex_x - radius - wall, apex_z, p["height_m"]
 
 
-def probe_power_wraps(split: str, index: int, seeds: range, model: Path) -> str:
+def power_wrap_prior(model: Path):
+    """The prior whose proposer, hand table and model --probe uses: power wraps only, 200 grasps."""
+    from stages.datasets.scenes import ModelSegmenter
+    from stages.grasping.prior import GraspPrior, MapSettings, PriorSettings
+
+    settings = PriorSettings(max_grasps=200, mapping=MapSettings(hand_types=("power_wrap",)))
+    return GraspPrior("bucket", settings, ModelSegmenter(model, "bucket", settings.seed))
+
+
+def probe_power_wraps(prior, split: str, index: int, seeds: range) -> str:
     """Per placement: power-wrap candidates, and how many touch the body / the bail / either,
     at 3 mm and 0 mm margins."""
     from stages.core.seeding import derive_seed
-    from stages.datasets.scenes import ModelSegmenter, capture_sim_scene
+    from stages.datasets.scenes import capture_sim_scene
     from stages.datasets.views import SceneView
     from stages.grasping.collision import CloudCollisionChecker
     from stages.grasping.hand_map import hand_shape_poses, hand_types_named, map_to_hand_types
-    from stages.grasping.prior import GraspPrior, MapSettings, PriorSettings
     from stages.grasping.proposers import GraspScene
     from stages.sim.layout import PointLabel
 
-    settings = PriorSettings(max_grasps=200, mapping=MapSettings(hand_types=("power_wrap",)))
-    prior = GraspPrior("bucket", settings, ModelSegmenter(model, "bucket", settings.seed))
+    settings = prior.settings
     m = settings.mapping
     view = SceneView("bucket", split, index)
     parts = []
@@ -111,6 +121,7 @@ def main() -> None:
         for i, t, s in zip(art.load("instance"), art.load("hand_type"), art.load("success"), strict=True):
             name = HAND_TYPE_NAMES[int(t)] if t >= 0 else "none"
             wins.setdefault(int(i), Counter())[f"{name} {'won' if s else 'lost'}"] += 1
+    prior = power_wrap_prior(args.model) if args.probe else None
     rows = []
     for index in range(N_INSTANCES[args.split]):
         inst = get_instance("bucket", args.split, index)
@@ -123,10 +134,10 @@ def main() -> None:
         if index in wins:
             line += "; evaluated " + ", ".join(f"{k} {v}" for k, v in sorted(wins[index].items()))
         print(line)
-        if args.probe and gap < 0.045:
-            print("      power wraps, " + probe_power_wraps(args.split, index, range(args.probe), args.model))
-    print(f"gaps: median {1000 * np.median(rows):.1f} mm, under 45 mm on {sum(g < 0.045 for g in rows)} "
-          f"of {len(rows)} instances")
+        if prior is not None and gap < TIGHT_GAP_M:
+            print("      power wraps, " + probe_power_wraps(prior, args.split, index, range(args.probe)))
+    print(f"gaps: median {1000 * np.median(rows):.1f} mm, under {1000 * TIGHT_GAP_M:.0f} mm on "
+          f"{sum(g < TIGHT_GAP_M for g in rows)} of {len(rows)} instances")
 
 
 if __name__ == "__main__":
