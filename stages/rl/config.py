@@ -55,7 +55,7 @@ this machine; README "Phase two" for the runs behind each choice):
   lid before the first step (0.3 s) gave 8.3 % of 120 test episodes at 100 k, and with the
   action's turns about the hinge 7.5 %, against 12.5 % without either (results/choices/), though
   a fixed hinge turn from the pressed start succeeds on 3-4 of 10 train placements
-  (bench/laptop_hinge.py).
+  (bench/hinge_turn.py).
 * ``completion`` "per_step" with ``completion_delta`` 0.01 (the reward's default): ending the
   laptop's episode at success with a one-time delta 1.2 (H - t) bonus, as DexArt's laptop and
   faucet envs do, gave 6.7 % of 120 test episodes at 100 k against 12.5 %, and with progress
