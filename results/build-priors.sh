@@ -14,13 +14,10 @@ PRE_N=${PRE_N:-2000} PRE_TEST_N=${PRE_TEST_N:-320} PRE_EPOCHS=${PRE_EPOCHS:-10}
 INITS_N=${INITS_N:-400} TEST_INITS_N=${TEST_INITS_N:-120}
 for task in "$@"; do
   d=out/$task r=results/$task
-  # The winning grasp: the toilet's and laptop's "grasped" needs the palm within 0.1 / 0.2 m of
-  # the goal point, which the camera's choice misses (`dex plan-inits --help`); others: paper's.
-  case $task in toilet|laptop) choose=goal ;; *) choose=camera ;; esac
-  # The bucket: a power wrap or hook on the bail wherever one is collision-free and reachable
-  # (the camera's pinches and tripods let go of the bail when the arm lifts; plan-inits --help).
-  plan=(--choose $choose)
-  case $task in bucket) plan+=(--hand-types power_wrap,hook,pinch,tripod --prefer-hand-types power_wrap,hook --max-grasps 200) ;; esac
+  # The winning grasp, per task: pipeline.toml's plan_flags (the goal rule on toilet and laptop,
+  # whose "grasped" needs the palm near the goal point; power wraps preferred on the bucket's bail;
+  # the paper's camera rule elsewhere), so the pipeline and this script plan the same priors.
+  read -r -a plan <<< "$(.venv/bin/python -c 'import sys, tomllib; print(tomllib.load(open("pipeline.toml", "rb"))["params"]["plan_flags"][sys.argv[1]])' "$task")"
   mkdir -p "$d" "$r"
   # The datasets are made only where the model they train is missing.
   if [ ! -e $r/seg.zarr ]; then
