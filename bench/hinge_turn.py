@@ -8,8 +8,9 @@ task is the artifact's) are started as
 pressed out of its face for ``--press-s`` seconds at ``--press-mps`` before the first step
 (`dex train --grasp-press-s`; 0: no press), and driven by a fixed action: the hand held at its
 planned joints B, the palm turned rigidly about the functional part's joint axis (the lid's
-hinge, the faucet handle's spindle) at ``--speed`` rad/s in the direction that makes progress. By default the action is the explicit twist (angular velocity along the
-hinge axis, linear velocity omega x (palm - hinge point)); with ``--part-axis`` the env's
+hinge, the faucet handle's spindle) at ``--speed`` rad/s in the direction that makes progress.
+By default the action is the explicit twist (angular velocity along the axis, linear velocity
+omega x (palm - point on the axis)); with ``--part-axis`` the env's
 ``twist_origin="part_axis"`` makes the angular part alone turn the palm about the axis. Prints
 how many episodes met the task's success rule (laptop: progress > 0.95 while grasped, the palm
 on the lid included; faucet: the handle turned while grasped, the palm on it), their mean final
