@@ -79,13 +79,13 @@ class _Run:
     split: str = "test"
     settings: dict | None = None
     variant: str = ""  # the settings in which this run differs from others of the report
+    prior: str | None = None  # content hash of the train inits a grasp-based run started from
     evaluation: float | None = None
     evaluation_big: float | None = None  # dex evaluate --workspace big (the 16x area)
 
 
 def _load(cfg: ReportConfig) -> list[_Run]:
     from stages.core.artifacts import read_artifact
-    from stages.rl.config import RLSettings
     from stages.rl.runs import read_run
 
     runs: dict[str, _Run] = {}
@@ -102,13 +102,17 @@ def _load(cfg: ReportConfig) -> list[_Run]:
             continue
         state, art = read_run(path)
         m = state.meta
+        inits_path = art.header.get("config", {}).get("inits")
+        prior = None if m["init_mode"] == "fixed" or inits_path is None else next(
+            (i["content_hash"] for i in art.header["inputs"]
+             if i["schema"] == "dex.inits" and i["path"] == str(inits_path)), None)
         rates = [t["steps_per_s"] for t in state.timing if np.isfinite(t["steps_per_s"])]
         runs[art.header["content_hash"]] = _Run(
             path, m["task"], m["init_mode"], int(m["seed"]),
             np.array([p["step"] for p in state.curve]), state.curve_array("success"),
             float(art.header.get("provenance", {}).get("wall_s", float("nan"))),
             float(np.median(rates)) if rates else float("nan"), bool(m["complete"]),
-            m.get("eval", {}).get("split", "test"), dict(m.get("settings", {})))
+            m.get("eval", {}).get("split", "test"), dict(m.get("settings", {})), prior=prior)
     for ev in evals:
         # A merged evaluation's inputs are its shards; the run is named in its meta.
         run_hash = ev.meta.get("run_hash") or next(
@@ -120,17 +124,32 @@ def _load(cfg: ReportConfig) -> list[_Run]:
                 runs[run_hash].evaluation_big = float(ev.meta["success"])
     if not runs:
         raise ConfigError("no dex.run artifact among the inputs; pass the runs of dex train")
-    # A variant is what a run's settings differ in from the other runs of its task, read as it
-    # trained (a setting added after a run was stored reads as its "absent" value).
-    for task in {r.task for r in runs.values()}:
-        of_task = [r for r in runs.values() if r.task == task]
+    return _with_variants(list(runs.values()))
+
+
+def _with_variants(runs: list[_Run]) -> list[_Run]:
+    """The runs with their variant labels, sorted as the report lists them.
+
+    A variant is what a run's settings differ in from the other runs of its task, read as it
+    trained (a setting added after a run was stored reads as its "absent" value), and, for the
+    runs that start from a grasp prior, the prior itself (its train inits' content hash) where
+    those runs started from more than one: seeds from two priors are two cells, not one band.
+    """
+    from stages.rl.config import RLSettings
+
+    for task in {r.task for r in runs}:
+        of_task = [r for r in runs if r.task == task]
         for r in of_task:
             r.settings = RLSettings.from_dict(r.settings).to_dict() if r.settings else {}
         keys = sorted({k for r in of_task for k in r.settings})
         differing = [k for k in keys if len({repr(r.settings.get(k)) for r in of_task}) > 1]
+        priors = {r.prior for r in of_task if r.prior is not None}
         for r in of_task:
-            r.variant = ", ".join(f"{k}={r.settings.get(k)}" for k in differing)
-    return sorted(runs.values(), key=lambda r: (r.task, MODE_ORDER.index(r.mode), r.variant, r.seed))
+            labels = [f"{k}={r.settings.get(k)}" for k in differing]
+            if len(priors) > 1 and r.prior is not None:
+                labels.append(f"prior={r.prior.removeprefix('sha256:')[:12]}")
+            r.variant = ", ".join(labels)
+    return sorted(runs, key=lambda r: (r.task, MODE_ORDER.index(r.mode), r.variant, r.seed))
 
 
 def _cells(runs: list[_Run], task: str) -> list[tuple[str, list[_Run]]]:

@@ -261,6 +261,25 @@ def test_report_gives_each_cell_over_its_seeds_as_mean_and_std():
     assert _totals(runs).startswith("3 runs, 0.30 M env steps, 1.2 h of training wall time")
 
 
+def test_report_keeps_runs_from_different_priors_in_different_cells():
+    from stages.report import _Run, _table, _with_variants
+
+    def run(seed, mode, prior):
+        return _Run(Path(f"{mode}-{seed}.zarr"), "faucet", mode, seed, np.array([0, 400_000]),
+                    np.array([0.0, 0.1 * (seed + 1)]), 4000.0, 110.0, True,
+                    settings={"log_std_init": -1.0}, prior=prior)
+
+    runs = _with_variants([run(0, "grasp", "sha256:aaaa11112222333344"), run(1, "grasp", "sha256:bbbb"),
+                           run(2, "grasp", "sha256:bbbb"), run(0, "fixed", None)])
+    assert [r.variant for r in runs] == ["", "prior=aaaa11112222", "prior=bbbb", "prior=bbbb"]
+    rows = [r.split("|") for r in _table(runs).splitlines()[2:]]
+    assert [(r[2].strip(), r[3].strip()) for r in rows] == [
+        ("fixed", "1"), ("grasp [prior=aaaa11112222]", "1"), ("grasp [prior=bbbb]", "2")]
+    # one prior among the runs: no label, one cell
+    same = _with_variants([run(0, "grasp", "sha256:bbbb"), run(1, "grasp", "sha256:bbbb")])
+    assert [r.variant for r in same] == ["", ""]
+
+
 def test_show_episode_writes_a_gif_of_the_episode(tiny_run, tmp_path):
     from PIL import Image
 
