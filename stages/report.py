@@ -16,6 +16,10 @@ Reads `dex.run` artifacts (and, optionally, `dex.eval` artifacts of them) and wr
   and env steps/s of each run, the `dex evaluate` success where given, beside the paper's
   numbers (its Table I and learning-efficiency claims); a cell of one seed gives its value
   alone. Below the table, what the runs cost: their env steps and training wall time summed.
+
+Runs of one task and init mode that differ in a setting, or that start from different grasp
+priors (train inits with different content hashes), are separate cells, labelled with what
+differs (``grasp [log_std_init=-1.0]``, ``grasp [prior=58f7172d4c33]``).
 """
 
 from __future__ import annotations
