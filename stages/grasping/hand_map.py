@@ -32,6 +32,11 @@ The hand types (a jaw is the plane y = +w/2 or y = -w/2 of the gripper frame):
         controllers (``stages.sim.tasks.scripted``), with the palm touching the part, which the
         laptop's "grasped" rule needs. The paper's four are the default types of
         ``map_to_hand_types``; this one is used where ``types`` names it.
+    BACK_HOOK (5, ours): palm face on the -y jaw as HOOK's, but lying over the part (its centre
+        at least 2 cm past the grasp centre along the approach) with the fingers pointing back
+        against the approach; index, middle and ring reach past the part's near face and curl
+        round it so their tips press on the +y jaw from below; the thumb folded. On a lid: the
+        palm on its top face, the fingertips under its free edge. Used where ``types`` names it.
 
 A fingertip's contact is its capsule surface: the tip link origin sits ``FINGERTIP_RADIUS_M``
 outside the jaw. The two-finger grasp's y axis has no preferred sign but the hand has, so
@@ -104,13 +109,14 @@ FIT_TOLERANCE_M = 0.003
 
 
 class HandType(IntEnum):
-    """The four dexterous grasp shapes of every width bin (the ``hand_type`` axis)."""
+    """The dexterous grasp shapes of every width bin (the ``hand_type`` axis): the paper's four, then ours."""
 
     POWER_WRAP = 0
     PINCH = 1
     TRIPOD = 2
     HOOK = 3
     FRONT_PINCH = 4
+    BACK_HOOK = 5
 
 
 # The paper's four shapes: the types every two-finger grasp maps to unless told otherwise.
@@ -156,6 +162,11 @@ class HandTypeSpec:
         tip_depth_m: the range along the approach the contact tips must lie in: level with the
             grasp centre, or over the far half of the jaws for a wrap or hook round the part.
         palm_max_x_m: how far along the approach the palm centre may go (the palm stays behind).
+        palm_min_x_m: how far along the approach the palm centre must go at least (BACK_HOOK's
+            palm lies over the part).
+        fixed_spread: hold every finger's spread joint (its first) at its nominal angle as firmly
+            as an idle finger's joints: curled tight, fingers turned toward each other touch in
+            pybullet's boxes where the fit's spheres leave a gap.
         opposition_slack_m: how far apart along the height axis the two jaws' contact centroids
             may be (a thumb opposite any of three fingers, or anywhere on the palm face).
     """
@@ -170,6 +181,8 @@ class HandTypeSpec:
     tip_depth_m: tuple[float, float] = (0.0, 0.0)
     opposition_slack_m: float = 0.0
     palm_max_x_m: float = -(JAW_DEPTH_M + PALM_FACE_X_M)
+    palm_min_x_m: float = -np.inf
+    fixed_spread: bool = False
 
 
 # Rows are the palm frame's x, y, z axes in gripper coordinates.
@@ -177,6 +190,8 @@ class HandTypeSpec:
 _FACING_APPROACH = ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0))
 # Palm face toward +y, fingers along the approach: palm (x, y, z) = gripper (y, z, x).
 _BESIDE_PART = ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0))
+# Palm face toward +y, fingers back against the approach: palm (x, y, z) = gripper (y, -z, -x).
+_OVER_PART = ((0.0, 1.0, 0.0), (0.0, 0.0, -1.0), (-1.0, 0.0, 0.0))
 
 HAND_TYPES: dict[HandType, HandTypeSpec] = {
     HandType.POWER_WRAP: HandTypeSpec(
@@ -226,6 +241,18 @@ HAND_TYPES: dict[HandType, HandTypeSpec] = {
         # 10 cm and the fingers bent 90 degrees).
         tip_depth_m=(0.0, 0.06),
         opposition_slack_m=0.03,
+    ),
+    HandType.BACK_HOOK: HandTypeSpec(
+        plus_jaw=("ff", "mf", "rf"),
+        minus_jaw=(),
+        palm_axes=_OVER_PART,
+        nominal_qpos=(0.0, 1.3, 1.4, 1.0) * 3 + (0.3, 0.0, 0.0, 0.0),
+        idle_fingers=("th",),
+        tip_depth_m=(-0.012, JAW_DEPTH_M),
+        opposition_slack_m=0.03,
+        palm_max_x_m=0.12,
+        palm_min_x_m=0.02,
+        fixed_spread=True,
     ),
 }
 
@@ -349,6 +376,8 @@ class _HandFit:
         for finger in spec.idle_fingers:
             i = FINGERS.index(finger)
             weights[4 * i : 4 * i + 4] = self.W_IDLE
+        if spec.fixed_spread:
+            weights[0:12:4] = self.W_IDLE  # ff, mf, rf spread joints
         self.posture_weights = weights
         self.plus = [FINGERS.index(f) for f in spec.plus_jaw]
         self.minus = [FINGERS.index(f) for f in spec.minus_jaw]
@@ -437,7 +466,8 @@ class _HandFit:
         )
         past_limits = torch.clamp(self.lo - q, min=0.0) + torch.clamp(q - self.hi, min=0.0)
         over_turned = torch.clamp(omega.norm(dim=1) - self.MAX_ROTATION_RAD, min=0.0)
-        palm_ahead = torch.clamp(position[:, 0] - self.spec.palm_max_x_m, min=0.0)
+        palm_ahead = (torch.clamp(position[:, 0] - self.spec.palm_max_x_m, min=0.0)
+                      + torch.clamp(self.spec.palm_min_x_m - position[:, 0], min=0.0))
         loss = (
             self.W_JAW * (mm * jaw_err_t).pow(2).sum(1)
             + self.W_DEPTH * (mm * depth_err_t).pow(2).sum(1)

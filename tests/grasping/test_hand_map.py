@@ -67,8 +67,11 @@ def test_committed_table_layout(table):
     np.testing.assert_allclose(rot @ np.swapaxes(rot, -1, -2), np.broadcast_to(np.eye(3), rot.shape), atol=1e-9)
     np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-9)
     np.testing.assert_array_equal(table.palm_in_gripper[..., 3, :], np.broadcast_to([0, 0, 0, 1], (8, n, 4)))
-    # Every shape but the widest hooks fits (a hook cannot curl back round a 9 cm part).
-    assert table.usable[:, [t for t in HandType if t != HandType.HOOK]].all() and table.usable.sum() >= 38
+    # Every shape but the widest hooks fits (a hook cannot curl back round a 9 cm part, nor the
+    # back hook's fingers past the widest two bins).
+    hooks = (HandType.HOOK, HandType.BACK_HOOK)
+    assert table.usable[:, [t for t in HandType if t not in hooks]].all() and table.usable.sum() >= 44
+    assert table.usable[:6, HandType.BACK_HOOK].all()
     assert table.bin_of(np.array([0.0, 0.012, 0.045, 0.3])).tolist() == [0, 0, 3, 7]
 
 

@@ -32,7 +32,8 @@ def test_round_trip(built):
     art = read_artifact(built, "dex.hand_table")
     assert art.header["stage"] == "build-hand-table"
     assert art.header["config"]["bins"] == 2
-    assert art.meta["hand_types"] == ["power_wrap", "pinch", "tripod", "hook", "front_pinch"]
+    assert art.meta["hand_types"] == ["power_wrap", "pinch", "tripod", "hook", "front_pinch",
+                                       "back_hook"]
     assert art.meta["palm_frame"] == "palm_center"
     assert tuple(art["fit_error_m"].metadata.dimension_names) == ("bin", "hand_type")
     table = HandTable.read(built)
@@ -68,7 +69,7 @@ def test_cli(tmp_path):
     result = CliRunner().invoke(app, ["--out", str(out), "--bins", "1", "--max-width", "0.04",
                                       "--iterations", "5"])
     assert result.exit_code == 0, result.output
-    assert "1 width bins x 5 hand types" in result.output
+    assert "1 width bins x 6 hand types" in result.output
     assert HandTable.read(out).width_m.tolist() == [pytest.approx(0.02)]
 
 

@@ -224,6 +224,34 @@ def test_front_pinch_chosen_by_palm_starts_with_the_palm_nearer_the_lid(plan, tm
     assert np.mean(gaps["front_pinch"]) < np.mean(gaps["paper"]) - 0.01, gaps
 
 
+def test_back_hook_starts_with_the_palm_on_the_lid(plan, tmp_path):
+    """--hand-types back_hook: the executed start has the palm on the lid's top face (within a
+    centimetre), where the paper's types and rule leave it 7-9 cm off."""
+    from stages.grasping.hand_map import HandType
+    from stages.rl.config import RLSettings
+    from stages.rl.envs import env_kwargs, make_env
+
+    hook_plan = tmp_path / "back-hook.zarr"
+    run(PlanInitsConfig(out=hook_plan, task=TASK, split=SPLIT, n=4, instances=INSTANCES,
+                        oracle_seg=True, choose="goal", hand_types="back_hook"))
+    art = read_artifact(hook_plan, "dex.inits")
+    valid = art.load("valid")
+    assert valid.sum() >= 2 and (art.load("hand_type")[valid] == HandType.BACK_HOOK).all()
+    gaps = {}
+    for name, path in (("paper", plan), ("back_hook", hook_plan)):
+        inits = read_artifact(path, "dex.inits")
+        env = make_env(TASK, env_kwargs(TASK, SPLIT, "grasp", path, RLSettings().env_options()))
+        try:
+            gaps[name] = []
+            for k in np.flatnonzero(inits.load("valid")):
+                env.reset(options={"instance": int(inits.load("instance")[k]),
+                                   "placement_seed": int(inits.load("seed")[k])})
+                gaps[name].append(env._tip_part_distances(palm=True)[-1])
+        finally:
+            env.close()
+    assert max(gaps["back_hook"]) < 0.015 < 0.05 < min(gaps["paper"]), gaps
+
+
 def test_preferred_hand_types_come_first_each_group_in_rank_order():
     from stages.grasping.hand_map import HandType
     from stages.grasping.prior import preferred_first
