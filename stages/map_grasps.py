@@ -7,7 +7,7 @@ Example:
 
 Reads a `dex.grasps` artifact (`dex propose-grasps`) and the `dex.scenes` artifact it was proposed
 on. Each two-finger grasp [R, t, w] becomes dexterous grasps G = [R, t, B], one per hand type of
-`--hand-types` (the paper's four by default: power wrap, pinch, tripod, hook; front_pinch is ours):
+`--hand-types` (the paper's four by default: power wrap, pinch, tripod, hook; front_pinch and back_hook are ours):
 palm_pose = grasp pose @ palm_in_gripper and B = hand_qpos of the table's bin nearest w +
 `--width-clearance`. Each one's pre-grasp is the hand shaped for a part `--pregrasp-opening` wider,
 backed off `--pregrasp-backoff` along the approach. Then, per candidate, the first failing check
@@ -183,7 +183,7 @@ def cli(
     pregrasp_backoff: Annotated[float, typer.Option(help="Pre-grasp backed off by, metres.")] = 0.05,
     table_clearance: Annotated[float, typer.Option(help="Hand above table top by, metres.")] = 0.005,
     table_z: Annotated[float | None, typer.Option(help="Table top z (default: from the task).")] = None,
-    hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each grasp maps to: the paper's four (default), or with front_pinch (ours).")] = DEFAULT_HAND_TYPES,
+    hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each grasp maps to: the paper's four (default), or with front_pinch or back_hook (ours).")] = DEFAULT_HAND_TYPES,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing artifact.")] = False,
 ) -> None:
     run(MapGraspsConfig(grasps, scene, out, table, margin, voxel, width_clearance, pregrasp_opening,

@@ -17,7 +17,8 @@ random steps, as scene k of an artifact in those stages): the functional part by
 (or the ground truth with `--oracle-seg`), two-finger grasps by `--proposer`, one dexterous grasp
 per `--hand-types` entry each (the paper's four by default; front_pinch, ours, adds the lids' grasp
 with the palm on the free edge, which the laptop's "grasped" rule needs and the paper's four never
-give there), the collision check, the one closest to the camera (`--choose camera`, the paper's
+give there, and back_hook, ours, the palm on the lid's top face with the fingertips curled under
+its free edge), the collision check, the one closest to the camera (`--choose camera`, the paper's
 rule) or with its palm closest to the functional part's goal point (`--choose goal`) or with its
 palm face closest to the functional part (`--choose palm`), that the arm reaches with its links
 clear of the scene cloud. The goal rule exists because the toilet's "grasped" needs the palm within
@@ -176,7 +177,7 @@ def cli(
     oracle_seg: Annotated[bool, typer.Option("--oracle-seg", help="Ground-truth functional part.")] = False,
     proposer: Annotated[str, typer.Option(help="Two-finger grasp backend.")] = "antipodal",
     choose: Annotated[str, typer.Option(help="Winning grasp: camera (closest to it, the paper's), goal (palm closest to the goal point) or palm (palm face closest to the functional part).")] = "camera",
-    hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each two-finger grasp maps to: the paper's four (default), or with front_pinch (ours: the palm on a lid's edge, fingers under it).")] = DEFAULT_HAND_TYPES,
+    hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each two-finger grasp maps to: the paper's four (default), or with front_pinch (ours: the palm on a lid's edge, fingers under it) or back_hook (ours: the palm on a lid's top face, fingertips curled under its edge).")] = DEFAULT_HAND_TYPES,
     prefer_hand_types: Annotated[str, typer.Option(help="Comma-separated hand types (of --hand-types) that win over the others where one is collision-free and reachable (ours; default: none).")] = "",
     max_grasps: Annotated[int, typer.Option(help="Most two-finger grasps per placement.")] = 50,
     grasp_seed: Annotated[int, typer.Option(help="Root seed of proposer, segmenter and IK.")] = 0,

@@ -64,7 +64,7 @@ class MapSettings:
     pregrasp_backoff_m: float = 0.05  # the pre-grasp palm stands this far back along the approach
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     # The hand types each two-finger grasp maps to (``HAND_TYPE_NAMES``): the paper's four by
-    # default; "front_pinch" (ours) puts the palm on a lid's edge.
+    # default; "front_pinch" (ours) puts the palm on a lid's edge, "back_hook" (ours) on its top.
     hand_types: tuple[str, ...] = split_hand_types(DEFAULT_HAND_TYPES)
 
     def __post_init__(self) -> None:
