@@ -195,12 +195,28 @@ def test_choose_goal_puts_the_palm_nearer_the_goal_point(plan, tmp_path):
         PlanInitsConfig(out=tmp_path / "x.zarr", task=TASK, oracle_seg=True, choose="nearest")
 
 
+def _palm_gaps(path) -> list[float]:
+    """The palm link's distance to the part at each valid start of ``path``, as executed."""
+    from stages.rl.config import RLSettings
+    from stages.rl.envs import env_kwargs, make_env
+
+    inits = read_artifact(path, "dex.inits")
+    env = make_env(TASK, env_kwargs(TASK, SPLIT, "grasp", path, RLSettings().env_options()))
+    try:
+        gaps = []
+        for k in np.flatnonzero(inits.load("valid")):
+            env.reset(options={"instance": int(inits.load("instance")[k]),
+                               "placement_seed": int(inits.load("seed")[k])})
+            gaps.append(env._tip_part_distances(palm=True)[-1])
+        return gaps
+    finally:
+        env.close()
+
+
 def test_front_pinch_chosen_by_palm_starts_with_the_palm_nearer_the_lid(plan, tmp_path):
     """--hand-types with front_pinch and --choose palm: the executed start has the palm nearer
     the lid than the paper's types and rule give (the laptop's "grasped" needs it touching)."""
     from stages.grasping.hand_map import HandType
-    from stages.rl.config import RLSettings
-    from stages.rl.envs import env_kwargs, make_env
 
     palm_plan = tmp_path / "palm.zarr"
     run(PlanInitsConfig(out=palm_plan, task=TASK, split=SPLIT, n=4, instances=INSTANCES,
@@ -209,27 +225,14 @@ def test_front_pinch_chosen_by_palm_starts_with_the_palm_nearer_the_lid(plan, tm
     art = read_artifact(palm_plan, "dex.inits")
     types = art.load("hand_type")[art.load("valid")]
     assert art.meta["hand_type_counts"][HandType.FRONT_PINCH] == (types == HandType.FRONT_PINCH).sum() >= 2
-    gaps = {}
-    for name, path in (("paper", plan), ("front_pinch", palm_plan)):
-        inits = read_artifact(path, "dex.inits")
-        env = make_env(TASK, env_kwargs(TASK, SPLIT, "grasp", path, RLSettings().env_options()))
-        try:
-            gaps[name] = []
-            for k in np.flatnonzero(inits.load("valid")):
-                env.reset(options={"instance": int(inits.load("instance")[k]),
-                                   "placement_seed": int(inits.load("seed")[k])})
-                gaps[name].append(env._tip_part_distances(palm=True)[-1])
-        finally:
-            env.close()
+    gaps = {"paper": _palm_gaps(plan), "front_pinch": _palm_gaps(palm_plan)}
     assert np.mean(gaps["front_pinch"]) < np.mean(gaps["paper"]) - 0.01, gaps
 
 
 def test_back_hook_starts_with_the_palm_on_the_lid(plan, tmp_path):
-    """--hand-types back_hook: the executed start has the palm on the lid's top face (within a
-    centimetre), where the paper's types and rule leave it 7-9 cm off."""
+    """--hand-types back_hook: the executed start has the palm on the lid's top face (within
+    1.5 cm), where the paper's types and rule leave it more than 5 cm off."""
     from stages.grasping.hand_map import HandType
-    from stages.rl.config import RLSettings
-    from stages.rl.envs import env_kwargs, make_env
 
     hook_plan = tmp_path / "back-hook.zarr"
     run(PlanInitsConfig(out=hook_plan, task=TASK, split=SPLIT, n=4, instances=INSTANCES,
@@ -237,18 +240,7 @@ def test_back_hook_starts_with_the_palm_on_the_lid(plan, tmp_path):
     art = read_artifact(hook_plan, "dex.inits")
     valid = art.load("valid")
     assert valid.sum() >= 2 and (art.load("hand_type")[valid] == HandType.BACK_HOOK).all()
-    gaps = {}
-    for name, path in (("paper", plan), ("back_hook", hook_plan)):
-        inits = read_artifact(path, "dex.inits")
-        env = make_env(TASK, env_kwargs(TASK, SPLIT, "grasp", path, RLSettings().env_options()))
-        try:
-            gaps[name] = []
-            for k in np.flatnonzero(inits.load("valid")):
-                env.reset(options={"instance": int(inits.load("instance")[k]),
-                                   "placement_seed": int(inits.load("seed")[k])})
-                gaps[name].append(env._tip_part_distances(palm=True)[-1])
-        finally:
-            env.close()
+    gaps = {"paper": _palm_gaps(plan), "back_hook": _palm_gaps(hook_plan)}
     assert max(gaps["back_hook"]) < 0.015 < 0.05 < min(gaps["paper"]), gaps
 
 
