@@ -360,7 +360,7 @@ class _HandFit:
     W_POSTURE = 0.5  # joints off the nominal posture
     W_IDLE = 50.0  # idle fingers off their nominal posture
     W_ROTATION = 200.0  # palm turned away from its nominal axes
-    W_PALM_BEHIND = 30.0  # palm centre past palm_max_x_m
+    W_PALM_BEHIND = 30.0  # palm centre outside [palm_min_x_m, palm_max_x_m] along the approach
     MAX_ROTATION_RAD = 0.6  # the palm stays this near its nominal axes
     W_LIMIT = 1e6  # joints past their limits (less the margin), palm turned past MAX_ROTATION_RAD
 
