@@ -172,14 +172,19 @@ def _at(run: _Run, step: int) -> tuple[float, int] | None:
 
 
 def _plot(runs: list[_Run], out: Path) -> None:
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     tasks = sorted({r.task for r in runs})
-    fig, axes = plt.subplots(1, len(tasks), figsize=(max(5.5, 4.2 * len(tasks)), 3.6), squeeze=False)
-    for ax, task in zip(axes[0], tasks, strict=True):
+    # A row of panels, and under each its legend in an axes of its own: long variant labels
+    # cover neither the curves nor the next panel.
+    fig, axes = plt.subplots(2, len(tasks), figsize=(max(5.5, 4.2 * len(tasks)), 5.0), squeeze=False,
+                             gridspec_kw={"height_ratios": [3.0, 1.6]})
+    for ax, key, task in zip(axes[0], axes[1], tasks, strict=True):
         for k, (cell, group) in enumerate(_cells(runs, task)):
             mode = group[0].mode
             grid = np.unique(np.concatenate([r.steps for r in group]))
@@ -189,6 +194,7 @@ def _plot(runs: list[_Run], out: Path) -> None:
             label = f"{cell} ({len(group)} seed{'s' if len(group) > 1 else ''})"
             if any(r.split != "test" for r in group):
                 label += ", train objects"
+            label = textwrap.fill(label, 44)  # variant labels run long
             ax.plot(grid, 100 * mean, color=colour, label=label)
             if len(group) > 1:
                 ax.fill_between(grid, 100 * np.nanmin(curves, axis=0), 100 * np.nanmax(curves, axis=0),
@@ -197,7 +203,8 @@ def _plot(runs: list[_Run], out: Path) -> None:
         ax.set_xlabel("env steps")
         ax.set_ylim(-2, 102)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="upper left")
+        key.axis("off")
+        key.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="upper center", frameon=False)
     axes[0][0].set_ylabel("test success (%)")
     fig.suptitle("test success of the deterministic policy on fixed test episodes", fontsize=10)
     fig.tight_layout()
