@@ -466,7 +466,7 @@ class _HandFit:
         )
         past_limits = torch.clamp(self.lo - q, min=0.0) + torch.clamp(q - self.hi, min=0.0)
         over_turned = torch.clamp(omega.norm(dim=1) - self.MAX_ROTATION_RAD, min=0.0)
-        palm_ahead = (torch.clamp(position[:, 0] - self.spec.palm_max_x_m, min=0.0)
+        palm_off_range = (torch.clamp(position[:, 0] - self.spec.palm_max_x_m, min=0.0)
                       + torch.clamp(self.spec.palm_min_x_m - position[:, 0], min=0.0))
         loss = (
             self.W_JAW * (mm * jaw_err_t).pow(2).sum(1)
@@ -476,7 +476,7 @@ class _HandFit:
             + (self.posture_weights * (q - self.nominal).pow(2)).sum(1)
             + self.W_ROTATION * omega.pow(2).sum(1)
             + self.W_LIMIT * (past_limits.pow(2).sum(1) + over_turned.pow(2))
-            + self.W_PALM_BEHIND * (mm * palm_ahead).pow(2)
+            + self.W_PALM_BEHIND * (mm * palm_off_range).pow(2)
         )
         if self.spec.palm_on_part:
             face = rot[:, :, 0] * PALM_FACE_X_M + position
