@@ -73,6 +73,7 @@ class PlanInitsConfig:
     hand_types: str = DEFAULT_HAND_TYPES  # each two-finger grasp's hand types (the paper's four)
     prefer_hand_types: str = ""  # comma-separated types that win over the others (empty: none)
     max_grasps: int = 50  # most two-finger grasps per placement
+    contacts: int | None = None  # the antipodal proposer's first contacts (None: its default)
     grasp_seed: int = 0  # root seed of the proposer, the segmenter's draws and the IK seeds
     workers: int = 1  # worker processes
     shard: str | None = None  # "i/n": plan shard i of n
@@ -114,7 +115,7 @@ class PlanInitsConfig:
         assert self.task is not None
         prior = PriorSettings(proposer=self.proposer, choose=self.choose,
                               prefer_hand_types=split_hand_types(self.prefer_hand_types),
-                              max_grasps=self.max_grasps,
+                              max_grasps=self.max_grasps, contacts=self.contacts,
                               seed=self.grasp_seed, mapping=MapSettings(hand_types=split_hand_types(self.hand_types)),
                               ik=IKSettings(seed=self.grasp_seed))
         return PlanSpec(self.task, self.split, self.n, tuple(self.instances), self.seed, self.big,
@@ -180,6 +181,7 @@ def cli(
     hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each two-finger grasp maps to: the paper's four (default), or with front_pinch (ours: the palm on a lid's edge, fingers under it) or back_hook (ours: the palm on a lid's top face, fingertips curled under its edge).")] = DEFAULT_HAND_TYPES,
     prefer_hand_types: Annotated[str, typer.Option(help="Comma-separated hand types (of --hand-types) that win over the others where one is collision-free and reachable (ours; default: none).")] = "",
     max_grasps: Annotated[int, typer.Option(help="Most two-finger grasps per placement.")] = 50,
+    contacts: Annotated[int | None, typer.Option(help="First contacts the antipodal proposer samples on the functional part (default 128; ours). More find the grasps at a lid's free edge that the back hook needs.")] = None,
     grasp_seed: Annotated[int, typer.Option(help="Root seed of proposer, segmenter and IK.")] = 0,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 1,
     shard: Annotated[str | None, typer.Option(help="Plan shard i of n, as i/n.")] = None,
@@ -191,6 +193,6 @@ def cli(
     run(PlanInitsConfig(out=out, task=task, split=split, n=n, instances=list(instance or []),
                         seed=seed, big=big, model=model, oracle_seg=oracle_seg, proposer=proposer,
                         choose=choose, hand_types=hand_types,
-                        prefer_hand_types=prefer_hand_types, max_grasps=max_grasps, grasp_seed=grasp_seed, workers=workers, shard=shard,
+                        prefer_hand_types=prefer_hand_types, max_grasps=max_grasps, contacts=contacts, grasp_seed=grasp_seed, workers=workers, shard=shard,
                         merge=merge_paths(shards, merge, "plan-inits"), overwrite=overwrite,
                         objects=objects))

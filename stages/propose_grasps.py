@@ -33,7 +33,7 @@ from stages.core.seeding import derive_seed
 from stages.grasping.grasp_array import FIELD_NAMES, stack_grasps
 from stages.grasping.proposers import (
     DEFAULT_PROPOSER,
-    check_proposer,
+    check_contacts,
     get_proposer,
     proposer_names,
     read_grasp_scenes,
@@ -48,11 +48,12 @@ class ProposeGraspsConfig:
     out: Path  # the dex.grasps artifact to write
     proposer: str = DEFAULT_PROPOSER  # backend: antipodal, contact-graspnet or anygrasp
     max_grasps: int = 50  # most grasps kept per scene, after NMS
+    contacts: int | None = None  # the antipodal proposer's first contacts (None: its default)
     seed: int = 0  # root seed; scene i uses a seed derived from (seed, i)
     overwrite: bool = False  # replace an existing output
 
     def __post_init__(self) -> None:
-        check_proposer(self.proposer)
+        check_contacts(self.proposer, self.contacts)
         if self.max_grasps < 1:
             raise ConfigError(f"--max-grasps must be at least 1, got {self.max_grasps}")
         if self.out.resolve() == self.scene.resolve():
@@ -65,7 +66,7 @@ def run(cfg: ProposeGraspsConfig) -> Path:
     scene_art, scenes = read_grasp_scenes(cfg.scene)
     if not scenes:
         raise CorruptArtifactError(f"{cfg.scene} holds no scenes; re-create it with `dex capture-scene`")
-    proposer = get_proposer(cfg.proposer)
+    proposer = get_proposer(cfg.proposer, cfg.contacts)
     grasp_sets, seconds = [], []
     for i, scene in enumerate(progress(scenes, total=len(scenes), desc="propose-grasps")):
         start = time.perf_counter()
@@ -100,8 +101,9 @@ def cli(
     out: Annotated[Path, typer.Option(help="dex.grasps artifact to write.")],
     proposer: Annotated[str, typer.Option(help=f"Backend: {', '.join(proposer_names())}.")] = DEFAULT_PROPOSER,
     max_grasps: Annotated[int, typer.Option(help="Most grasps kept per scene.")] = 50,
+    contacts: Annotated[int | None, typer.Option(help="First contacts the antipodal proposer samples on the functional part (default 128; ours).")] = None,
     seed: Annotated[int, typer.Option(help="Root seed.")] = 0,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing output.")] = False,
 ) -> None:
     run(ProposeGraspsConfig(scene=scene, out=out, proposer=proposer, max_grasps=max_grasps,
-                            seed=seed, overwrite=overwrite))
+                            contacts=contacts, seed=seed, overwrite=overwrite))

@@ -48,7 +48,7 @@ from stages.grasping.hand_map import (
     split_hand_types,
 )
 from stages.grasping.ik import ArmIK, GraspIK, solve_first_reachable
-from stages.grasping.proposers import DEFAULT_PROPOSER, GraspScene, get_proposer
+from stages.grasping.proposers import DEFAULT_PROPOSER, GraspScene, check_contacts, get_proposer
 from stages.sim.tasks.control import ARM_DOF, HAND_DOF
 
 STEPS: tuple[str, ...] = ("segment", "propose", "map_collide", "ik", "priors")
@@ -104,12 +104,18 @@ class PriorSettings:
     # pinches and tripods on the bail let go of it when the arm lifts; its power wraps hold.
     prefer_hand_types: tuple[str, ...] = ()
     max_grasps: int = 50
+    # First contacts the antipodal proposer samples on the functional part (ours; None: its
+    # default, 128). Grasps at a lid's free edge, the back hook's, come from the few contacts
+    # within 2 cm of it: on 120 placements of laptop test instance 6, back hooks were found on
+    # 69 with 128, 98 with 512, 107 with 1024.
+    contacts: int | None = None
     seed: int = 0  # root seed of the proposer and of the segmenter's sub-cloud draws
     table_path: Path = DEFAULT_TABLE_PATH
     mapping: MapSettings = field(default_factory=MapSettings)
     ik: IKSettings = field(default_factory=IKSettings)
 
     def __post_init__(self) -> None:
+        check_contacts(self.proposer, self.contacts)
         if self.prefer_hand_types:
             hand_types_named(self.prefer_hand_types)
             missing = [n for n in self.prefer_hand_types if n not in self.mapping.hand_types]
@@ -229,7 +235,7 @@ class GraspPrior:
         self.task = task
         self.settings = settings
         self.segmenter = segmenter
-        self.proposer = get_proposer(settings.proposer)
+        self.proposer = get_proposer(settings.proposer, settings.contacts)
         self.table = HandTable.read(settings.table_path)
         self.model = HandModel()
         s = settings.ik

@@ -11,10 +11,11 @@ import pytest
 import torch
 from scipy.spatial import cKDTree
 
-from stages.core.errors import DexError, UnknownNameError
+from stages.core.errors import ConfigError, DexError, UnknownNameError
 from stages.grasping.grasp_array import GraspSet, ParallelJawGripper
 from stages.grasping.proposers import (
     GraspScene,
+    check_contacts,
     check_proposer,
     get_proposer,
     proposer_names,
@@ -48,6 +49,25 @@ def test_registry_lists_every_backend_default_first() -> None:
     assert check_proposer("contact-graspnet") == "contact-graspnet"
     with pytest.raises(UnknownNameError, match="expected one of antipodal, anygrasp, contact-graspnet"):
         get_proposer("graspnet")
+
+
+def test_contacts_sets_the_antipodal_samplers_first_contacts(make_scenes) -> None:
+    assert get_proposer("antipodal").config.num_contacts == AntipodalConfig().num_contacts == 128
+    many = get_proposer("antipodal", contacts=1024)
+    assert many.config.num_contacts == 1024
+    assert many.config.friction_coef == AntipodalConfig().friction_coef
+    # More first contacts cover more of the lid: more grasps survive before the cut, and every
+    # one still lies on the part.
+    scene = _one_scene(make_scenes("laptop"))
+    few = get_proposer("antipodal", contacts=16).propose(scene, max_grasps=1000, seed=0)
+    lots = many.propose(scene, max_grasps=1000, seed=0)
+    assert len(lots) > len(few) > 0
+    _check_valid(lots, scene)
+    with pytest.raises(ConfigError, match="--contacts must be at least 1"):
+        check_contacts("antipodal", 0)
+    with pytest.raises(ConfigError, match="leave it out with --proposer anygrasp"):
+        get_proposer("anygrasp", contacts=64)
+    assert check_contacts("anygrasp", None) is None
 
 
 @pytest.mark.parametrize("task", TASKS)

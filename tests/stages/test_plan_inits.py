@@ -151,6 +151,9 @@ def test_environment_starts_at_the_planned_grasp(plan):
         (["--task", "laptop", "--oracle-seg", "--proposer", "magic"], 9, "magic"),
         (["--task", "laptop", "--oracle-seg", "--shard", "2/2"], 8, "--shard"),
         (["--task", "laptop", "--oracle-seg", "--hand-types", "pinch,grip"], 8, "hand types must be"),
+        (["--task", "laptop", "--oracle-seg", "--contacts", "0"], 8, "--contacts must be at least 1"),
+        (["--task", "laptop", "--oracle-seg", "--proposer", "anygrasp", "--contacts", "256"], 8,
+         "leave it out with --proposer anygrasp"),
     ],
 )
 def test_bad_input_gets_a_one_line_error(tmp_path, args, code, message):

@@ -22,7 +22,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stages.core.artifacts import Artifact, read_artifact
-from stages.core.errors import CorruptArtifactError, NotSegmentedError, UnknownNameError
+from stages.core.errors import (
+    ConfigError,
+    CorruptArtifactError,
+    NotSegmentedError,
+    UnknownNameError,
+)
 from stages.grasping.grasp_array import GraspSet
 
 
@@ -124,9 +129,30 @@ def check_proposer(name: str) -> str:
     return name
 
 
-def get_proposer(name: str) -> GraspProposer:
-    """Build the backend ``name`` with its default settings."""
-    return _REGISTRY[check_proposer(name)]()
+def check_contacts(name: str, contacts: int | None) -> int | None:
+    """Return ``contacts`` if backend ``name`` takes it (the antipodal sampler's first contacts,
+    at least 1), else raise an error naming the option; None (the backend's default) passes."""
+    check_proposer(name)
+    if contacts is None:
+        return None
+    if name != "antipodal":
+        raise ConfigError(f"--contacts sets the antipodal proposer's first contacts; leave it "
+                          f"out with --proposer {name}")
+    if contacts < 1:
+        raise ConfigError(f"--contacts must be at least 1, got {contacts}")
+    return contacts
+
+
+def get_proposer(name: str, contacts: int | None = None) -> GraspProposer:
+    """Build the backend ``name`` with its default settings; ``contacts`` (antipodal only)
+    replaces how many first contacts it samples on the functional part."""
+    if check_contacts(name, contacts) is None:
+        return _REGISTRY[name]()
+    from dataclasses import replace
+
+    from stages.grasping.proposers.antipodal import AntipodalConfig, AntipodalProposer
+
+    return AntipodalProposer(replace(AntipodalConfig(), num_contacts=contacts))
 
 
 def finish(grasps: GraspSet, max_grasps: int) -> GraspSet:
