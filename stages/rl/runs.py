@@ -105,6 +105,37 @@ def _float(value: Any) -> float:
 
 
 def run_test_inits(art: Artifact) -> Path | None:
-    """The ``--test-inits`` a run was trained with, if it is still at that path."""
+    """The ``--test-inits`` a run was trained with, found by their content hash.
+
+    At the path the run recorded if what lies there now has the recorded hash; else the
+    dex.inits with that hash beside the run, in the folder above it or the one above that, or
+    one level below those (runs and their inits get moved together: ``results/TASK/runs/`` to
+    ``results/choices/``); None if none has it, the caller then asks for ``--test-inits``.
+    Inits planned again at the old path with other settings are not taken for the run's.
+    """
     path = art.header.get("config", {}).get("test_inits")
-    return Path(path) if path and Path(path).exists() else None
+    if not path:
+        return None
+    want = next((i.get("content_hash") for i in art.header.get("inputs", [])
+                 if i.get("path") == path and i.get("schema") == "dex.inits"), None)
+    if want is None:  # a run from before inputs were recorded: the path alone
+        return Path(path) if Path(path).exists() else None
+    roots = [art.path.parent, art.path.parent.parent, art.path.parent.parent.parent]
+    candidates = [Path(path)] + [c for r in dict.fromkeys(roots)
+                                 for pattern in ("*.zarr", "*/*.zarr") for c in sorted(r.glob(pattern))]
+    for candidate in dict.fromkeys(candidates):
+        if _content_hash(candidate, "dex.inits") == want:
+            return candidate
+    return None
+
+
+def _content_hash(path: Path, schema: str) -> str | None:
+    """The content hash in ``path``'s header if it is a readable ``schema`` artifact."""
+    from stages.core.errors import DexError
+
+    if not path.is_dir():
+        return None
+    try:
+        return read_artifact(path, schema, check_chunks=False).header.get("content_hash")
+    except DexError:
+        return None

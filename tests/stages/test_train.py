@@ -228,6 +228,40 @@ def test_evaluate_is_deterministic_and_the_same_for_any_worker_count(tiny_run, i
     assert float(a.load("progress").mean()) == pytest.approx(state.curve[-1]["progress"])
 
 
+def test_a_runs_test_inits_are_found_by_content_hash_after_a_move(tiny_run, inits, tmp_path):
+    """dex evaluate without --test-inits takes the inits the run recorded: at their path while
+    the content there is theirs, else the artifact with their hash near the run (both moved to
+    results/choices/), and never other inits planned at the old path since."""
+    import shutil
+
+    import zarr
+
+    from stages.rl.runs import run_test_inits
+
+    assert run_test_inits(read_artifact(tiny_run, "dex.run")) == inits["test"]
+    results = tmp_path / "results"
+    run = results / "laptop" / "runs" / "grasp-0.zarr"
+    shutil.copytree(tiny_run, run)
+    old = results / "laptop" / "inits-test.zarr"  # where the run's header now says they are
+    header = dict(zarr.open_group(run, mode="r").attrs["dex"])
+    header["config"] = {**header["config"], "test_inits": str(old)}
+    header["inputs"] = [{**i, "path": str(old)} if i["path"] == str(inits["test"]) else i
+                        for i in header["inputs"]]
+    zarr.open_group(run, mode="r+").attrs["dex"] = header
+    assert run_test_inits(read_artifact(run, "dex.run")) is None  # nothing there yet
+    shutil.copytree(inits["train"], old)  # other inits planned at the old path since
+    moved = results / "choices" / "laptop-inits-test.zarr"
+    shutil.copytree(inits["test"], moved)
+    assert run_test_inits(read_artifact(run, "dex.run")) == moved
+    out = tmp_path / "e.zarr"
+    result = runner.invoke(app, ["evaluate", str(run), "--episodes-per-object", "1", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert read_artifact(out, "dex.eval").load("success").shape == (12,)
+    shutil.rmtree(moved)
+    result = runner.invoke(app, ["evaluate", str(run), "--out", str(tmp_path / "f.zarr")])
+    assert result.exit_code == 8 and "pass --test-inits" in result.output, result.output
+
+
 def test_report_draws_the_curves_and_the_table(tiny_run, tmp_path):
     from PIL import Image
 
