@@ -82,6 +82,7 @@ def run(cfg: ProposeGraspsConfig) -> Path:
             "proposer": cfg.proposer,
             "seed": cfg.seed,
             "max_grasps": cfg.max_grasps,
+            **({"contacts": cfg.contacts} if cfg.contacts is not None else {}),
             "frame": "robot base",
             "fields": list(FIELD_NAMES),
             "padding": "rows at and past count are NaN",

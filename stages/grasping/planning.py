@@ -91,6 +91,8 @@ class PlanSpec:
         d = to_jsonable(self)
         d["model"] = None if self.model is None else read_artifact(self.model, "dex.model").header["content_hash"]
         d["prior"]["table_path"] = read_artifact(self.prior.table_path, "dex.hand_table").header["content_hash"]
+        if d["prior"].get("contacts") is None:  # the proposer's default: as plans before it existed
+            d["prior"].pop("contacts", None)
         d["objects"] = objects_identity(self.objects)
         return d
 

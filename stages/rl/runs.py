@@ -118,24 +118,31 @@ def run_test_inits(art: Artifact) -> Path | None:
         return None
     want = next((i.get("content_hash") for i in art.header.get("inputs", [])
                  if i.get("path") == path and i.get("schema") == "dex.inits"), None)
-    if want is None:  # a run from before inputs were recorded: the path alone
+    if want is None:  # no inputs entry for that path (a hand-edited header): the path alone
         return Path(path) if Path(path).exists() else None
-    roots = [art.path.parent, art.path.parent.parent, art.path.parent.parent.parent]
-    candidates = [Path(path)] + [c for r in dict.fromkeys(roots)
-                                 for pattern in ("*.zarr", "*/*.zarr") for c in sorted(r.glob(pattern))]
-    for candidate in dict.fromkeys(candidates):
-        if _content_hash(candidate, "dex.inits") == want:
-            return candidate
+    if _content_hash(Path(path), "dex.inits") == want:
+        return Path(path)
+    # The run's folder and the two above it, absolute (a relative run path's parents stop at
+    # "."), never the filesystem root.
+    roots = [r for r in art.path.absolute().parents[:3] if r != r.parent]
+    seen: set[Path] = set()
+    for root in roots:
+        for pattern in ("*.zarr", "*/*.zarr"):
+            for candidate in sorted(root.glob(pattern)):
+                if candidate not in seen and _content_hash(candidate, "dex.inits") == want:
+                    return candidate
+                seen.add(candidate)
     return None
 
 
 def _content_hash(path: Path, schema: str) -> str | None:
-    """The content hash in ``path``'s header if it is a readable ``schema`` artifact."""
-    from stages.core.errors import DexError
+    """The content hash in the header of ``path`` if it is a ``schema`` artifact, read from its
+    ``zarr.json`` alone (no recovery of leftovers, no array access: the inits found are read
+    and checked in full where they are used)."""
+    import json
 
-    if not path.is_dir():
-        return None
     try:
-        return read_artifact(path, schema, check_chunks=False).header.get("content_hash")
-    except DexError:
+        header = json.loads((path / "zarr.json").read_text())["attributes"]["dex"]
+        return header["content_hash"] if header.get("schema") == schema else None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None

@@ -284,3 +284,14 @@ def test_prefer_hand_types_picks_the_preferred_type_where_one_is_reachable(plan,
                                       "front_pinch", "--out", str(tmp_path / "x.zarr")])
     assert result.exit_code == 8 and "add them to --hand-types" in result.output
     assert len(result.output.strip().splitlines()) == 1 and not (tmp_path / "x.zarr").exists()
+
+
+def test_contacts_is_recorded_in_the_plan_only_when_set():
+    """A plan at the proposer's default contacts records what plans before --contacts did (same
+    identity, so their shards merge and their hashes hold); a set value is recorded."""
+    from stages.grasping.planning import PlanSpec
+    from stages.grasping.prior import PriorSettings
+
+    default = PlanSpec("laptop", "train", 4).identity()["prior"]
+    assert "contacts" not in default
+    assert PlanSpec("laptop", "train", 4, prior=PriorSettings(contacts=512)).identity()["prior"]["contacts"] == 512

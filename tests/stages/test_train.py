@@ -256,7 +256,14 @@ def test_a_runs_test_inits_are_found_by_content_hash_after_a_move(tiny_run, init
     out = tmp_path / "e.zarr"
     result = runner.invoke(app, ["evaluate", str(run), "--episodes-per-object", "1", "--out", str(out)])
     assert result.exit_code == 0, result.output
-    assert read_artifact(out, "dex.eval").load("success").shape == (12,)
+    evaluation = read_artifact(out, "dex.eval")
+    assert evaluation.load("success").shape == (12,)
+    used = [i for i in evaluation.header["inputs"] if i["schema"] == "dex.inits"]
+    assert [Path(i["path"]) for i in used] == [moved], used
+    # From inside the run's folder (a relative run path) the search still goes up.
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(run.parent)
+        assert run_test_inits(read_artifact(Path(run.name), "dex.run")) == moved
     shutil.rmtree(moved)
     result = runner.invoke(app, ["evaluate", str(run), "--out", str(tmp_path / "f.zarr")])
     assert result.exit_code == 8 and "pass --test-inits" in result.output, result.output

@@ -148,11 +148,9 @@ def get_proposer(name: str, contacts: int | None = None) -> GraspProposer:
     replaces how many first contacts it samples on the functional part."""
     if check_contacts(name, contacts) is None:
         return _REGISTRY[name]()
-    from dataclasses import replace
+    from stages.grasping.proposers.antipodal import AntipodalConfig
 
-    from stages.grasping.proposers.antipodal import AntipodalConfig, AntipodalProposer
-
-    return AntipodalProposer(replace(AntipodalConfig(), num_contacts=contacts))
+    return _REGISTRY[name](AntipodalConfig(num_contacts=contacts))  # type: ignore[call-arg]
 
 
 def finish(grasps: GraspSet, max_grasps: int) -> GraspSet:
