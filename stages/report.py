@@ -90,7 +90,7 @@ class _Run:
 
 def _load(cfg: ReportConfig) -> list[_Run]:
     from stages.core.artifacts import read_artifact
-    from stages.rl.runs import read_run
+    from stages.rl.runs import read_run, recorded_inits_hash
 
     runs: dict[str, _Run] = {}
     evals = []
@@ -106,10 +106,7 @@ def _load(cfg: ReportConfig) -> list[_Run]:
             continue
         state, art = read_run(path)
         m = state.meta
-        inits_path = art.header.get("config", {}).get("inits")
-        prior = None if m["init_mode"] == "fixed" or inits_path is None else next(
-            (i["content_hash"] for i in art.header["inputs"]
-             if i["schema"] == "dex.inits" and i["path"] == str(inits_path)), None)
+        prior = None if m["init_mode"] == "fixed" else recorded_inits_hash(art, "inits")
         rates = [t["steps_per_s"] for t in state.timing if np.isfinite(t["steps_per_s"])]
         runs[art.header["content_hash"]] = _Run(
             path, m["task"], m["init_mode"], int(m["seed"]),

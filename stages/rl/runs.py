@@ -104,6 +104,15 @@ def _float(value: Any) -> float:
     return float("nan") if value is None else float(value)
 
 
+def recorded_inits_hash(art: Artifact, key: str) -> str | None:
+    """The content hash of the dex.inits a run read through its config option ``key``
+    ("inits", "test_inits"), as its header's inputs recorded it; None if it read none."""
+    path = art.header.get("config", {}).get(key)
+    return None if not path else next(
+        (i.get("content_hash") for i in art.header.get("inputs", [])
+         if i.get("path") == str(path) and i.get("schema") == "dex.inits"), None)
+
+
 def run_test_inits(art: Artifact) -> Path | None:
     """The ``--test-inits`` a run was trained with, found by their content hash.
 
@@ -116,8 +125,7 @@ def run_test_inits(art: Artifact) -> Path | None:
     path = art.header.get("config", {}).get("test_inits")
     if not path:
         return None
-    want = next((i.get("content_hash") for i in art.header.get("inputs", [])
-                 if i.get("path") == path and i.get("schema") == "dex.inits"), None)
+    want = recorded_inits_hash(art, "test_inits")
     if want is None:  # no inputs entry for that path (a hand-edited header): the path alone
         return Path(path) if Path(path).exists() else None
     if _content_hash(Path(path), "dex.inits") == want:
