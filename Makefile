@@ -33,14 +33,13 @@ $(STAMP): pyproject.toml | $(VENV)/bin/python
 
 # The shipped laptop policy (results/, trained from the grasp prior): a few test episodes and one
 # rendered episode (test instance 4, placement 0: one it opens), after the quick chain. Its test
-# inits are named: the run's header holds the path they were planned to, since moved in results/.
+# inits are the ones it recorded, found by content hash (they moved in results/ since).
 SHIPPED_RUN ?= results/laptop/runs/grasp-0.zarr
-SHIPPED_INITS ?= results/laptop/inits-test.zarr
 
 demo: syslibs $(STAMP)
 	$(VENV)/bin/dex run pipeline.toml --profile $(PROFILE)
-	$(VENV)/bin/dex evaluate $(SHIPPED_RUN) --test-inits $(SHIPPED_INITS) --episodes-per-object 1 --overwrite --out out/shipped/laptop-grasp-eval.zarr
-	$(VENV)/bin/dex show-episode $(SHIPPED_RUN) --test-inits $(SHIPPED_INITS) --instance 4 --placement-seed 0 --overwrite --out out/shipped/laptop-grasp-episode.gif
+	$(VENV)/bin/dex evaluate $(SHIPPED_RUN) --episodes-per-object 1 --overwrite --out out/shipped/laptop-grasp-eval.zarr
+	$(VENV)/bin/dex show-episode $(SHIPPED_RUN) --instance 4 --placement-seed 0 --overwrite --out out/shipped/laptop-grasp-episode.gif
 
 test: syslibs $(STAMP)
 	$(VENV)/bin/python -m pytest -q -m "not slow"
