@@ -51,6 +51,7 @@ import typer
 
 from stages.core.errors import ConfigError, InputNotFoundError, OutputExistsError
 from stages.grasping.hand_map import DEFAULT_HAND_TYPES
+from stages.grasping.proposers import DEFAULT_CONTACTS
 from stages.sim.layout import TASKS
 
 if TYPE_CHECKING:
@@ -181,7 +182,7 @@ def cli(
     hand_types: Annotated[str, typer.Option(help="Comma-separated hand types each two-finger grasp maps to: the paper's four (default), or with front_pinch (ours: the palm on a lid's edge, fingers under it) or back_hook (ours: the palm on a lid's top face, fingertips curled under its edge).")] = DEFAULT_HAND_TYPES,
     prefer_hand_types: Annotated[str, typer.Option(help="Comma-separated hand types (of --hand-types) that win over the others where one is collision-free and reachable (ours; default: none).")] = "",
     max_grasps: Annotated[int, typer.Option(help="Most two-finger grasps per placement.")] = 50,
-    contacts: Annotated[int | None, typer.Option(help="First contacts the antipodal proposer samples on the functional part (default 128; ours). More find the grasps at a lid's free edge that the back hook needs.")] = None,
+    contacts: Annotated[int | None, typer.Option(help=f"First contacts the antipodal proposer samples on the functional part (default {DEFAULT_CONTACTS}; ours). More find the grasps at a lid's free edge that the back hook needs.")] = None,
     grasp_seed: Annotated[int, typer.Option(help="Root seed of proposer, segmenter and IK.")] = 0,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 1,
     shard: Annotated[str | None, typer.Option(help="Plan shard i of n, as i/n.")] = None,

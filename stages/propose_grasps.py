@@ -32,6 +32,7 @@ from stages.core.progress import progress
 from stages.core.seeding import derive_seed
 from stages.grasping.grasp_array import FIELD_NAMES, stack_grasps
 from stages.grasping.proposers import (
+    DEFAULT_CONTACTS,
     DEFAULT_PROPOSER,
     check_contacts,
     get_proposer,
@@ -102,7 +103,7 @@ def cli(
     out: Annotated[Path, typer.Option(help="dex.grasps artifact to write.")],
     proposer: Annotated[str, typer.Option(help=f"Backend: {', '.join(proposer_names())}.")] = DEFAULT_PROPOSER,
     max_grasps: Annotated[int, typer.Option(help="Most grasps kept per scene.")] = 50,
-    contacts: Annotated[int | None, typer.Option(help="First contacts the antipodal proposer samples on the functional part (default 128; ours).")] = None,
+    contacts: Annotated[int | None, typer.Option(help=f"First contacts the antipodal proposer samples on the functional part (default {DEFAULT_CONTACTS}; ours).")] = None,
     seed: Annotated[int, typer.Option(help="Root seed.")] = 0,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing output.")] = False,
 ) -> None:

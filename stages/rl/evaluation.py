@@ -115,6 +115,13 @@ def run_policy_spec(run: RunState, run_art: Artifact, split: str, workspace: str
     task, mode = run.meta["task"], run.meta["init_mode"]
     if inits is None and split == "test" and workspace == "normal":
         inits = run_test_inits(run_art)
+        recorded = run_art.header.get("config", {}).get("test_inits")
+        if inits is None and recorded:
+            # A fixed start's episodes are those inits' placements too: the seed-numbered
+            # placements instead would be other episodes than the run's curve.
+            raise ConfigError(f"{run_art.path} was trained with --test-inits {recorded}, and no "
+                              "dex.inits with its content hash is there or near the run; pass "
+                              "--test-inits INITS.zarr")
     if mode != "fixed" and inits is None:
         raise ConfigError(f"{run_art.path} starts from planned grasps; pass --test-inits "
                           f"INITS.zarr of the {split} split ({workspace} workspace)")

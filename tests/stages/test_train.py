@@ -267,6 +267,13 @@ def test_a_runs_test_inits_are_found_by_content_hash_after_a_move(tiny_run, init
     shutil.rmtree(moved)
     result = runner.invoke(app, ["evaluate", str(run), "--out", str(tmp_path / "f.zarr")])
     assert result.exit_code == 8 and "pass --test-inits" in result.output, result.output
+    # A fixed start's episodes are its test inits' placements too: with those inits gone it is
+    # the same error, not other (seed-numbered) placements.
+    group = zarr.open_group(run, mode="r+")
+    group.attrs["meta"] = {**group.attrs["meta"], "init_mode": "fixed"}
+    result = runner.invoke(app, ["evaluate", str(run), "--out", str(tmp_path / "g.zarr")])
+    assert result.exit_code == 8 and "pass --test-inits" in result.output, result.output
+    assert not (tmp_path / "g.zarr").exists()
 
 
 def test_report_draws_the_curves_and_the_table(tiny_run, tmp_path):

@@ -113,6 +113,7 @@ def register_proposer(name: str) -> Callable[[Callable[[], GraspProposer]], Call
 
 
 DEFAULT_PROPOSER = "antipodal"
+DEFAULT_CONTACTS = 128  # the antipodal backend's first contacts on the functional part
 
 
 def proposer_names() -> tuple[str, ...]:

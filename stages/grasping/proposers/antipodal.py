@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from stages.grasping.grasp_array import GraspSet, ParallelJawGripper, grasp_rotation
-from stages.grasping.proposers import GraspScene, finish, register_proposer
+from stages.grasping.proposers import DEFAULT_CONTACTS, GraspScene, finish, register_proposer
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +47,7 @@ class AntipodalConfig:
     voxel_size_m: float = 0.005  # both clouds are voxel-downsampled to this first
     normal_radius_m: float = 0.012  # neighbourhood of the normal estimate
     normal_max_nn: int = 30  # most neighbours of the normal estimate
-    num_contacts: int = 128  # first contacts sampled on the functional part
+    num_contacts: int = DEFAULT_CONTACTS  # first contacts sampled on the functional part
     friction_coef: float = 0.5  # the friction cone's half-angle is atan(friction_coef)
     tube_radius_m: float = 0.004  # how far from the closing line an opposite point may be
     across_radius_m: float = 0.02  # neighbourhood whose principal axes give the across axis
