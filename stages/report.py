@@ -135,6 +135,8 @@ def _with_variants(runs: list[_Run]) -> list[_Run]:
     trained (a setting added after a run was stored reads as its "absent" value), and, for the
     runs that start from a grasp prior, the prior itself (its train inits' content hash) where
     those runs started from more than one: seeds from two priors are two cells, not one band.
+    So is the budget (the run's last curve step) where the task's runs have more than one: a
+    run continued to 200 k steps is not averaged with 100 k ones as their "final" success.
     """
     from stages.rl.config import RLSettings
 
@@ -145,10 +147,13 @@ def _with_variants(runs: list[_Run]) -> list[_Run]:
         keys = sorted({k for r in of_task for k in r.settings})
         differing = [k for k in keys if len({repr(r.settings.get(k)) for r in of_task}) > 1]
         priors = {r.prior for r in of_task if r.prior is not None}
+        budgets = {int(r.steps[-1]) for r in of_task}
         for r in of_task:
             labels = [f"{k}={r.settings.get(k)}" for k in differing]
             if len(priors) > 1 and r.prior is not None:
                 labels.append(f"prior={r.prior.removeprefix('sha256:')[:12]}")
+            if len(budgets) > 1:
+                labels.append(f"steps={int(r.steps[-1]) / 1e3:g}k")
             r.variant = ", ".join(labels)
     return sorted(runs, key=lambda r: (r.task, MODE_ORDER.index(r.mode), r.variant, r.seed))
 

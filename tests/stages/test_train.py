@@ -326,6 +326,15 @@ def test_report_keeps_runs_from_different_priors_in_different_cells():
     # one prior among the runs: no label, one cell
     same = _with_variants([run(0, "grasp", "sha256:bbbb"), run(1, "grasp", "sha256:bbbb")])
     assert [r.variant for r in same] == ["", ""]
+    # a run continued to a longer budget is its own cell, not a seed of the shorter one's
+    longer = run(2, "grasp", "sha256:bbbb")
+    longer.steps = np.array([0, 400_000, 800_000])
+    longer.success = np.array([0.0, 0.3, 0.5])
+    budgets = _with_variants([run(0, "grasp", "sha256:bbbb"), run(1, "grasp", "sha256:bbbb"), longer])
+    assert [r.variant for r in budgets] == ["steps=400k", "steps=400k", "steps=800k"]
+    rows = [r.split("|") for r in _table(budgets).splitlines()[2:]]
+    assert [(r[2].strip(), r[3].strip(), r[4].strip(), r[5].strip()) for r in rows] == [
+        ("grasp [steps=400k]", "2", "400 k", "15.0 ± 5.0"), ("grasp [steps=800k]", "1", "800 k", "50.0")]
 
 
 def test_show_episode_writes_a_gif_of_the_episode(tiny_run, tmp_path):
