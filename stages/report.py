@@ -182,22 +182,33 @@ def _plot(runs: list[_Run], out: Path) -> None:
     import matplotlib.pyplot as plt
 
     tasks = sorted({r.task for r in runs})
-    # A row of panels, and under each its legend in an axes of its own: long variant labels
-    # cover neither the curves nor the next panel.
-    fig, axes = plt.subplots(2, len(tasks), figsize=(max(5.5, 4.2 * len(tasks)), 5.0), squeeze=False,
-                             gridspec_kw={"height_ratios": [3.0, 1.6]})
+    labels: dict[str, list[tuple[str, list[_Run]]]] = {}
+    for task in tasks:
+        labels[task] = []
+        for cell, group in _cells(runs, task):
+            label = f"{cell} ({len(group)} seed{'s' if len(group) > 1 else ''})"
+            if any(r.split != "test" for r in group):
+                label += ", train objects"
+            labels[task].append((textwrap.fill(label, 44), group))  # variant labels run long
+    # A row of panels, and under each its legend in an axes of its own, as tall as the longest
+    # legend needs: long variant labels cover neither the curves nor the next panel.
+    legend_lines = max(sum(label.count("\n") + 1 for label, _ in cells) for cells in labels.values())
+    legend_in = max(1.1, 0.16 * legend_lines + 0.3)
+    fig, axes = plt.subplots(2, len(tasks), figsize=(max(5.5, 4.2 * len(tasks)), 3.4 + legend_in),
+                             squeeze=False, gridspec_kw={"height_ratios": [3.0, 3.0 * legend_in / 2.9]})
+    styles = ("-", "--", ":", "-.")
     for ax, key, task in zip(axes[0], axes[1], tasks, strict=True):
-        for k, (cell, group) in enumerate(_cells(runs, task)):
+        seen: dict[str, int] = {}
+        for label, group in labels[task]:
             mode = group[0].mode
             grid = np.unique(np.concatenate([r.steps for r in group]))
             curves = np.array([np.interp(grid, r.steps, r.success, right=np.nan) for r in group])
             mean = np.nanmean(curves, axis=0)
-            colour = MODE_COLOURS[mode] if not group[0].variant else f"C{k}"
-            label = f"{cell} ({len(group)} seed{'s' if len(group) > 1 else ''})"
-            if any(r.split != "test" for r in group):
-                label += ", train objects"
-            label = textwrap.fill(label, 44)  # variant labels run long
-            ax.plot(grid, 100 * mean, color=colour, label=label)
+            # One colour per init mode in every panel; a mode's variants differ in line style.
+            colour = MODE_COLOURS[mode]
+            style = styles[seen.get(mode, 0) % len(styles)]
+            seen[mode] = seen.get(mode, 0) + 1
+            ax.plot(grid, 100 * mean, color=colour, linestyle=style, label=label)
             if len(group) > 1:
                 ax.fill_between(grid, 100 * np.nanmin(curves, axis=0), 100 * np.nanmax(curves, axis=0),
                                 color=colour, alpha=0.2, linewidth=0)
