@@ -266,14 +266,35 @@ def _table(runs: list[_Run]) -> str:
     return "\n".join(lines)
 
 
+def _continued(runs: list[_Run]) -> set[int]:
+    """The runs that a longer run of the report continues (`dex train --resume` on a copy with
+    more --steps): same task, init mode, seed, prior and settings, and a curve that is the
+    longer one's first points. Their steps and wall time are the longer run's first ones."""
+    shorter = set()
+    for i, r in enumerate(runs):
+        n = len(r.steps)
+        for q in runs:
+            if (q is not r and len(q.steps) > n and (q.task, q.mode, q.seed, q.prior) == (r.task, r.mode, r.seed, r.prior)
+                    and repr(q.settings) == repr(r.settings) and np.array_equal(q.steps[:n], r.steps)
+                    and np.array_equal(q.success[:n], r.success)):
+                shorter.add(i)
+                break
+    return shorter
+
+
 def _totals(runs: list[_Run]) -> str:
-    """What the report's runs cost: their env steps and training wall time, summed."""
-    steps = sum(int(r.steps[-1]) for r in runs)
-    walls = [r.wall_s for r in runs if np.isfinite(r.wall_s)]
-    unknown = len(runs) - len(walls)
+    """What the report's runs cost: their env steps and training wall time, summed, a run that
+    another continues counted once (in the longer run)."""
+    continued = _continued(runs)
+    counted = [r for i, r in enumerate(runs) if i not in continued]
+    steps = sum(int(r.steps[-1]) for r in counted)
+    walls = [r.wall_s for r in counted if np.isfinite(r.wall_s)]
+    unknown = len(counted) - len(walls)
     return (f"{len(runs)} runs, {steps / 1e6:.2f} M env steps, {sum(walls) / 3600:.1f} h of "
             f"training wall time summed over the runs"
             + (f" ({unknown} without a recorded wall time)" if unknown else "")
+            + (f" ({len(continued)} of them continued by a longer run here: counted once, in it)"
+               if continued else "")
             + " (dex evaluate's time not included).")
 
 

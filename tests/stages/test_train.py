@@ -307,6 +307,12 @@ def test_report_gives_each_cell_over_its_seeds_as_mean_and_std():
     assert rows["grasp"][10].strip() == "–"  # no 16x evaluation given
     # what the runs cost: 3 runs x 100 k steps, 1600 + 1600 + 1100 s
     assert _totals(runs).startswith("3 runs, 0.30 M env steps, 1.2 h of training wall time")
+    # a run continued to 200 k by another (dex train --resume on a copy): its 100 k steps and
+    # time are the longer run's first ones, counted once
+    longer = _Run(Path("grasp-0-200k.zarr"), "toilet", "grasp", 0, np.array([0, 100_000, 200_000]),
+                  np.array([0.0, 0.625, 0.7]), 3000.0, 90.0, True)
+    assert _totals([*runs, longer]).startswith(
+        "4 runs, 0.40 M env steps, 1.6 h of training wall time summed over the runs (1 of them continued")
 
 
 def test_report_keeps_runs_from_different_priors_in_different_cells():
