@@ -270,16 +270,15 @@ def _continued(runs: list[_Run]) -> set[int]:
     """The runs that a longer run of the report continues (`dex train --resume` on a copy with
     more --steps): same task, init mode, seed, prior and settings, and a curve that is the
     longer one's first points. Their steps and wall time are the longer run's first ones."""
-    shorter = set()
-    for i, r in enumerate(runs):
+    def lineage(r: _Run) -> tuple:
+        return r.task, r.mode, r.seed, r.prior, repr(r.settings)
+
+    def continues(q: _Run, r: _Run) -> bool:
         n = len(r.steps)
-        for q in runs:
-            if (q is not r and len(q.steps) > n and (q.task, q.mode, q.seed, q.prior) == (r.task, r.mode, r.seed, r.prior)
-                    and repr(q.settings) == repr(r.settings) and np.array_equal(q.steps[:n], r.steps)
-                    and np.array_equal(q.success[:n], r.success)):
-                shorter.add(i)
-                break
-    return shorter
+        return (len(q.steps) > n and lineage(q) == lineage(r) and np.array_equal(q.steps[:n], r.steps)
+                and np.array_equal(q.success[:n], r.success))
+
+    return {i for i, r in enumerate(runs) if any(continues(q, r) for q in runs if q is not r)}
 
 
 def _totals(runs: list[_Run]) -> str:
