@@ -169,6 +169,10 @@ class HandTypeSpec:
             pybullet's boxes where the fit's spheres leave a gap.
         opposition_slack_m: how far apart along the height axis the two jaws' contact centroids
             may be (a thumb opposite any of three fingers, or anywhere on the palm face).
+        part_length_m: how far along the approach past the grasp centre the fit keeps the hand
+            out of the part's gap: the jaws' depth (all a two-finger grasp says of the part), or
+            where the hand lies over the part (BACK_HOOK) the part under the palm and the folded
+            thumb, so that the thumb's base, 6 mm proud of the palm face, does not sink into it.
     """
 
     plus_jaw: tuple[str, ...]
@@ -183,6 +187,7 @@ class HandTypeSpec:
     palm_max_x_m: float = -(JAW_DEPTH_M + PALM_FACE_X_M)
     palm_min_x_m: float = -np.inf
     fixed_spread: bool = False
+    part_length_m: float = JAW_DEPTH_M
 
 
 # Rows are the palm frame's x, y, z axes in gripper coordinates.
@@ -246,13 +251,16 @@ HAND_TYPES: dict[HandType, HandTypeSpec] = {
         plus_jaw=("ff", "mf", "rf"),
         minus_jaw=(),
         palm_axes=_OVER_PART,
-        nominal_qpos=(0.0, 1.3, 1.4, 1.0) * 3 + (0.3, 0.0, 0.0, 0.0),
+        # The thumb folded back under the palm (its second joint at the limit, the third bent):
+        # the least it stands proud of the palm face (8 mm, its base 6 mm) on a joint sweep.
+        nominal_qpos=(0.0, 1.3, 1.4, 1.0) * 3 + (0.3, -0.08, 1.6, 0.0),
         idle_fingers=("th",),
         tip_depth_m=(-0.012, JAW_DEPTH_M),
         opposition_slack_m=0.03,
         palm_max_x_m=0.12,
         palm_min_x_m=0.02,
         fixed_spread=True,
+        part_length_m=0.15,
     ),
 }
 
@@ -451,8 +459,11 @@ class _HandFit:
             shapes_palm[:, self.sphere_shape, :3, :3] @ self.sphere_local[None, :, :, None]
         ).squeeze(-1) + shapes_palm[:, self.sphere_shape, :3, 3]
         sph = sph_palm @ rot.transpose(1, 2) + position[:, None]
-        gap_half = torch.stack([torch.full_like(half, JAW_DEPTH_M), half], dim=1)[:, None, :]
-        gap_pen = torch.clamp(self.sphere_radius - _box_sdf_2d(sph[..., :2], gap_half), min=0.0)
+        # The part's gap: |y| < half, x from the jaws' near end to part_length_m.
+        length = self.spec.part_length_m
+        gap_half = torch.stack([torch.full_like(half, (length + JAW_DEPTH_M) / 2), half], dim=1)[:, None, :]
+        gap_centre = torch.tensor([(length - JAW_DEPTH_M) / 2, 0.0], dtype=sph.dtype)
+        gap_pen = torch.clamp(self.sphere_radius - _box_sdf_2d(sph[..., :2] - gap_centre, gap_half), min=0.0)
         palm_pen = torch.clamp(
             self.sphere_radius - _box_sdf_3d(sph_palm, self.palm_centre, self.palm_half), min=0.0
         ) * self.sphere_checks_palm
