@@ -105,6 +105,46 @@ def test_opposing_contacts_sit_on_the_jaws_at_the_bin_width(table, model):
                     assert pose[1, 3] < -0.015, (t.name, w, pose[:3, 3])
 
 
+def _shape_points(shape, pose: np.ndarray) -> tuple[np.ndarray, float]:
+    """A collision shape's extreme points in the pose's frame and the radius around them: a box's
+    8 corners (radius 0), a capsule's two axis ends (its radius)."""
+    h = np.asarray(shape.half_extents)
+    if shape.kind == "box":
+        local = np.array(np.meshgrid(*[[-v, v] for v in h], indexing="ij")).reshape(3, -1).T
+        radius = 0.0
+    else:
+        local, radius = np.array([[0.0, 0.0, -h[2]], [0.0, 0.0, h[2]]]), float(h[0])
+    return local @ pose[:3, :3].T + pose[:3, 3], radius
+
+
+def test_the_back_hook_lies_over_the_part_clear_of_it(table, model):
+    """The back hook's hand, palm and folded thumb included, keeps out of the part over the
+    ``part_length_m`` it lies on (a lid under the palm), not only the jaws' 2 cm: the collision
+    shapes themselves, not the fit's spheres (whose cover leaves a box's corners 3 mm out):
+    within the clearance the mapping adds on each side of the part, where the collision check
+    would drop it. The earlier folded thumb sank 2-3 cm into it."""
+    from stages.grasping.hand_map import hand_shape_poses
+    from stages.grasping.prior import MapSettings
+
+    clearance = MapSettings().width_clearance_m / 2
+
+    spec = HAND_TYPES[HandType.BACK_HOOK]
+    assert spec.part_length_m > 0.1 > JAW_DEPTH_M == HAND_TYPES[HandType.HOOK].part_length_m
+    t = HandType.BACK_HOOK
+    for b in np.flatnonzero(table.usable[:, t]):
+        half = float(table.width_m[b]) / 2
+        poses = hand_shape_poses(model, table.palm_in_gripper[b, t][None], table.hand_qpos[b, t][None])[0]
+        deepest, where = 0.0, None
+        for shape, pose in zip(model.shapes, poses, strict=True):
+            points, radius = _shape_points(shape, pose)
+            over = (points[:, 0] > -JAW_DEPTH_M) & (points[:, 0] < spec.part_length_m)
+            # How far a point (with its radius) is inside |y| < half, from the nearer face.
+            depth = np.minimum(points[:, 1] + half, half - points[:, 1]) + radius
+            if over.any() and depth[over].max() > deepest:
+                deepest, where = float(depth[over].max()), shape.link
+        assert deepest < clearance, (float(table.width_m[b]), where, deepest)
+
+
 def test_table_entries_are_collision_free_and_agree_in_pybullet(table, model):
     from stages.sim.bullet import p
     from stages.sim.robots.xarm_allegro import Robot
