@@ -27,8 +27,6 @@ LAPTOP_HAND_TYPES = ("back_hook", "power_wrap", "pinch", "tripod", "hook")
 
 
 def main() -> None:
-    import fcl
-
     from stages.core.seeding import derive_seed
     from stages.datasets.scenes import capture_sim_scene
     from stages.grasping.collision import CloudCollisionChecker
@@ -91,15 +89,8 @@ def main() -> None:
         poses = hand_shape_poses(planner.model, candidates.palm_pose[hit], candidates.hand_qpos[hit])
         for where, select in (("part", mask), ("rest", ~mask)):
             checker = CloudCollisionChecker(scene.points[select], planner.model.shapes, margin)
-            if checker._cloud is None:
-                continue
-            for j in range(len(hit)):
-                touching = set()
-                for s, obj in enumerate(checker._objects):
-                    obj.setTransform(fcl.Transform(poses[j, s, :3, :3], poses[j, s, :3, 3]))
-                    if fcl.collide(obj, checker._cloud, checker._request, fcl.CollisionResult()) > 0:
-                        touching.add(planner.model.shapes[s].link)
-                links[where].update(touching)
+            for pose_set in poses:
+                links[where].update({planner.model.shapes[s].link for s in checker.touching_shapes(pose_set)})
     print(f"chosen: {dict(chosen)}; back-hook candidates kept {kept_total}, rejected for hand collision {rejected_total}")
     for where in ("part", "rest"):
         print(f"  links touching the {where:4s} (candidates): "

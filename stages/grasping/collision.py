@@ -284,19 +284,23 @@ class CloudCollisionChecker:
         ]
         self._request = fcl.CollisionRequest()
 
+    def _touching(self, pose_set: NDArray[np.float64]):
+        """The indices of the shapes of one pose set (S, 4, 4) that touch the cloud, lazily."""
+        if self._cloud is None:
+            return
+        for s, obj in enumerate(self._objects):
+            obj.setTransform(fcl.Transform(pose_set[s, :3, :3], pose_set[s, :3, 3]))
+            if fcl.collide(obj, self._cloud, self._request, fcl.CollisionResult()) > 0:
+                yield s
+
     def collides(self, poses: NDArray[np.float64]) -> NDArray[np.bool_]:
         """(K,) True where any shape of a pose set touches the cloud; stops at the first hit."""
         poses = np.asarray(poses, dtype=np.float64)
-        hits = np.zeros(poses.shape[0], dtype=bool)
-        if self._cloud is None:
-            return hits
-        for k in range(poses.shape[0]):
-            for s, obj in enumerate(self._objects):
-                obj.setTransform(fcl.Transform(poses[k, s, :3, :3], poses[k, s, :3, 3]))
-                if fcl.collide(obj, self._cloud, self._request, fcl.CollisionResult()) > 0:
-                    hits[k] = True
-                    break
-        return hits
+        return np.array([next(self._touching(pose_set), None) is not None for pose_set in poses], dtype=bool)
+
+    def touching_shapes(self, pose_set: NDArray[np.floating]) -> list[int]:
+        """Every shape of one pose set (S, 4, 4) that touches the cloud (``shapes`` indices)."""
+        return list(self._touching(np.asarray(pose_set, dtype=np.float64)))
 
 
 @dataclass(frozen=True)
