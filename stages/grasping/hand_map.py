@@ -412,6 +412,10 @@ class _HandFit:
         self.cross_pairs = torch.triu(pairs, diagonal=1)
         self.palm_centre = torch.tensor(_PALM_BOX_CENTRE, dtype=dt)
         self.palm_half = torch.tensor(_PALM_BOX_HALF, dtype=dt)
+        # The part's gap along the approach: from the jaws' near end to part_length_m.
+        length = spec.part_length_m
+        self.gap_half_x = (length + JAW_DEPTH_M) / 2
+        self.gap_centre = torch.tensor([(length - JAW_DEPTH_M) / 2, 0.0], dtype=dt)
 
     def initial(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Nominal posture, nominal axes, and the palm placed so the contacts centre on t."""
@@ -460,10 +464,8 @@ class _HandFit:
         ).squeeze(-1) + shapes_palm[:, self.sphere_shape, :3, 3]
         sph = sph_palm @ rot.transpose(1, 2) + position[:, None]
         # The part's gap: |y| < half, x from the jaws' near end to part_length_m.
-        length = self.spec.part_length_m
-        gap_half = torch.stack([torch.full_like(half, (length + JAW_DEPTH_M) / 2), half], dim=1)[:, None, :]
-        gap_centre = torch.tensor([(length - JAW_DEPTH_M) / 2, 0.0], dtype=sph.dtype)
-        gap_pen = torch.clamp(self.sphere_radius - _box_sdf_2d(sph[..., :2] - gap_centre, gap_half), min=0.0)
+        gap_half = torch.stack([torch.full_like(half, self.gap_half_x), half], dim=1)[:, None, :]
+        gap_pen = torch.clamp(self.sphere_radius - _box_sdf_2d(sph[..., :2] - self.gap_centre, gap_half), min=0.0)
         palm_pen = torch.clamp(
             self.sphere_radius - _box_sdf_3d(sph_palm, self.palm_centre, self.palm_half), min=0.0
         ) * self.sphere_checks_palm
